@@ -1,0 +1,144 @@
+r"""Differential operators on a :class:`~jvortex.grid.Grid`.
+
+Spectral (exact for band-limited fields) on periodic axes, centred finite
+differences with zero values outside the box on unbounded axes. Builders
+precompute wavenumbers once per grid and return pure closures.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .grid import Grid
+
+__all__ = ["wavenumbers", "make_gradient", "make_diffusion", "velocity_gradient_norm"]
+
+
+def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> list[np.ndarray]:
+    """Angular wavenumbers per axis, broadcastable to the (r)FFT of a grid field.
+
+    The last axis uses ``rfftfreq`` when ``rfft`` is true. With
+    ``zero_nyquist`` the Nyquist wavenumber of even axes is set to zero (used
+    for odd derivatives, which must keep real fields real).
+    """
+    ks = []
+    for a, (n, h) in enumerate(zip(grid.shape, grid.spacing)):
+        last = a == grid.ndim - 1
+        k = 2 * np.pi * (np.fft.rfftfreq(n, h) if (rfft and last) else np.fft.fftfreq(n, h))
+        if zero_nyquist and n % 2 == 0:
+            k = np.where(np.isclose(np.abs(k), np.pi / h), 0.0, k)
+        shape = [1] * grid.ndim
+        shape[a] = k.size
+        ks.append(k.reshape(shape))
+    return ks
+
+
+def _fd_derivative(f, axis, h):
+    """Fourth-order centred first derivative with zero values outside the box."""
+    pad = [(0, 0)] * f.ndim
+    pad[axis] = (2, 2)
+    g = jnp.pad(f, pad)
+    n = f.shape[axis]
+
+    def sl(k):
+        return jax.lax.slice_in_dim(g, 2 + k, 2 + k + n, axis=axis)
+
+    return (8 * (sl(1) - sl(-1)) - (sl(2) - sl(-2))) / (12 * h)
+
+
+def make_gradient(grid: Grid):
+    """Return ``grad(f) -> (..., ndim, *shape)``: derivatives of each field along each axis.
+
+    Spectral when every axis is periodic, fourth-order centred finite
+    differences (zero outside) otherwise.
+    """
+    axes = tuple(range(-grid.ndim, 0))
+    if grid.all_periodic:
+        ks = [jnp.asarray(k) for k in wavenumbers(grid, zero_nyquist=True)]
+
+        def grad(f):
+            fh = jnp.fft.rfftn(f, axes=axes)
+            parts = [jnp.fft.irfftn(1j * k.astype(fh.real.dtype) * fh, s=grid.shape, axes=axes) for k in ks]
+            return jnp.stack([p.astype(f.dtype) for p in parts], axis=-grid.ndim - 1)
+
+        return grad
+
+    def grad_fd(f):
+        lead = f.ndim - grid.ndim
+        parts = []
+        for a in range(grid.ndim):
+            if grid.periodic[a]:
+                fp = jnp.concatenate(
+                    [jnp.take(f, jnp.arange(-2, 0), axis=lead + a), f, jnp.take(f, jnp.arange(0, 2), axis=lead + a)],
+                    axis=lead + a,
+                )
+                n = grid.shape[a]
+                s = lambda k: jax.lax.slice_in_dim(fp, 2 + k, 2 + k + n, axis=lead + a)  # noqa: E731
+                parts.append((8 * (s(1) - s(-1)) - (s(2) - s(-2))) / (12 * grid.h))
+            else:
+                parts.append(_fd_derivative(f, lead + a, grid.h))
+        return jnp.stack(parts, axis=-grid.ndim - 1)
+
+    return grad_fd
+
+
+def make_diffusion(grid: Grid):
+    r"""Return ``diffuse(omega, nu_dt)``: one step of :math:`\partial_t\omega = \nu\Delta\omega`.
+
+    The Laplacian is a sum of commuting one-axis operators, so
+    :math:`e^{\nu\Delta t\Delta} = \prod_a e^{\nu\Delta t\,\partial_a^2}` exactly:
+    periodic axes get the exact spectral factor :math:`e^{-\nu\Delta t k_a^2}`,
+    unbounded axes an explicit Euler step of the second-order 3-point
+    Laplacian with zero values outside the box (stable for
+    :math:`\nu\Delta t/h^2 \le 1/(2 d_u)`, :math:`d_u` the number of unbounded
+    axes; see :func:`jvortex.solver.stable_dt`).
+    """
+    per = [a for a in range(grid.ndim) if grid.periodic[a]]
+    unb = [a for a in range(grid.ndim) if not grid.periodic[a]]
+    nd = grid.ndim
+    if per:
+        k2 = 0.0
+        for j, a in enumerate(per):
+            n, h = grid.shape[a], grid.spacing[a]
+            last = j == len(per) - 1
+            k = 2 * np.pi * (np.fft.rfftfreq(n, h) if last else np.fft.fftfreq(n, h))
+            shape = [1] * len(per)
+            shape[j] = k.size
+            k2 = k2 + (k**2).reshape(shape)
+        k2 = np.asarray(k2)
+
+    def diffuse(omega, nu_dt):
+        lead = omega.ndim - nd
+        out = omega
+        if per:
+            axes = tuple(lead + a for a in per)
+            # move the periodic axes to the end so that broadcasting of k2 is simple
+            src = axes
+            dst = tuple(range(out.ndim - len(per), out.ndim))
+            moved = jnp.moveaxis(out, src, dst)
+            fh = jnp.fft.rfftn(moved, axes=dst)
+            fh = fh * jnp.exp(-nu_dt * jnp.asarray(k2, dtype=omega.dtype))
+            moved = jnp.fft.irfftn(fh, s=tuple(grid.shape[a] for a in per), axes=dst).astype(omega.dtype)
+            out = jnp.moveaxis(moved, dst, src)
+        if unb:
+            lap = 0.0
+            for a in unb:
+                ax = lead + a
+                pad = [(0, 0)] * out.ndim
+                pad[ax] = (1, 1)
+                g = jnp.pad(out, pad)
+                n = grid.shape[a]
+                lap = lap + (
+                    jax.lax.slice_in_dim(g, 2, n + 2, axis=ax) - 2 * out + jax.lax.slice_in_dim(g, 0, n, axis=ax)
+                )
+            out = out + (nu_dt / grid.h**2) * lap
+        return out
+
+    return diffuse
+
+
+def velocity_gradient_norm(grad_u):
+    r""":math:`\|\nabla u\|_\infty = \max_x \max_{ij} |\partial_j u_i|` from ``grad_u`` of shape ``(ndim, ndim, *shape)``."""
+    return jnp.max(jnp.abs(grad_u))

@@ -150,26 +150,59 @@ def _fold_halo(grid, out, lead, halo):
 
 
 # ----------------------------------------------------------------- stencil form
+# Every output node receives from the particles born within ``reach`` cells of
+# it. The offsets of all axes but the last run in a ``fori_loop`` (so the
+# program stays small whatever the reach); the last axis' offsets are unrolled.
+def _offset_weights(grid, kernel, s, reach):
+    """Per axis, ``W(s_a - o)`` for ``o = -reach .. reach`` stacked on a new leading axis."""
+    offs = jnp.arange(-reach, reach + 1, dtype=s.dtype).reshape((-1,) + (1,) * grid.ndim)
+    return [kernel(s[a][None] - offs) for a in range(grid.ndim)]
+
+
+def _outer_index(k, width, n_outer):
+    """Unravel the loop counter ``k`` into per-axis offset indices (0 .. width-1)."""
+    idx = []
+    for _ in range(n_outer):
+        idx.append(k % width)
+        k = k // width
+    return idx[::-1]
+
+
+def _residual(grid, disp, dtype):
+    s = _cells(grid, disp).astype(dtype)
+    n0 = _bulk_shift(s)
+    return s - n0.reshape((-1,) + (1,) * grid.ndim).astype(s.dtype), n0
+
+
 def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
     reach = kernel.half_support - 1 + max_shift
-    offsets = range(-reach, reach + 1)
+    width = 2 * reach + 1
+    nd = grid.ndim
+    n_last = grid.shape[-1]
 
     def remesh(q, disp):
-        lead = q.ndim - grid.ndim
-        s = _cells(grid, disp).astype(q.dtype)
-        n0 = _bulk_shift(s)
-        s = s - n0.reshape((-1,) + (1,) * grid.ndim).astype(s.dtype)
-        weights = [[kernel(s[a] - o) for o in offsets] for a in range(grid.ndim)]
+        lead = q.ndim - nd
+        s, n0 = _residual(grid, disp, q.dtype)
+        w = _offset_weights(grid, kernel, s, reach)
+        w_last = [w[-1][j] for j in range(width)]
+        acc = jnp.zeros(q.shape[:lead] + tuple(n + 2 * reach for n in grid.shape), q.dtype)
 
-        def spread(arr, a):
-            if a == grid.ndim:
-                return arr
-            total = 0
-            for o, w in zip(offsets, weights[a]):
-                total = total + _pad_axis(spread(arr * w, a + 1), lead + a, reach + o, reach - o)
-            return total
+        def body(k, acc):
+            ks = _outer_index(k, width, nd - 1)
+            qw = q
+            for a, ka in enumerate(ks):
+                qw = qw * jax.lax.dynamic_index_in_dim(w[a], ka, 0, keepdims=False)
+            # the last axis: unrolled shifts of the row block
+            block = 0
+            for j in range(width):
+                block = block + _pad_axis(qw * w_last[j], q.ndim - 1, j, width - 1 - j)
+            start = (0,) * lead + tuple(ks) + (0,)
+            size = q.shape[: q.ndim - 1] + (n_last + 2 * reach,)
+            cur = jax.lax.dynamic_slice(acc, start, size)
+            return jax.lax.dynamic_update_slice(acc, cur + block, start)
 
-        out = _fold_halo(grid, spread(q, 0), lead, reach)
+        acc = jax.lax.fori_loop(0, width ** (nd - 1), body, acc)
+        out = _fold_halo(grid, acc, lead, reach)
         return _shift_field(grid, out, n0, +1)
 
     return remesh
@@ -177,30 +210,34 @@ def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
 
 def _stencil_interp(grid: Grid, kernel: Kernel, max_shift: int):
     reach = kernel.half_support - 1 + max_shift
-    offsets = range(-reach, reach + 1)
+    width = 2 * reach + 1
+    nd = grid.ndim
+    n_last = grid.shape[-1]
 
     def interpolate(f, disp):
-        lead = f.ndim - grid.ndim
-        s = _cells(grid, disp).astype(f.dtype)
-        n0 = _bulk_shift(s)
-        s = s - n0.reshape((-1,) + (1,) * grid.ndim).astype(s.dtype)
+        lead = f.ndim - nd
+        s, n0 = _residual(grid, disp, f.dtype)
+        w = _offset_weights(grid, kernel, s, reach)
         f = _shift_field(grid, f, n0, -1)
-        padded = f
-        for a in range(grid.ndim):
+        for a in range(nd):
             mode = "wrap" if grid.periodic[a] else "constant"
-            padded = jnp.pad(padded, [(0, 0)] * (lead + a) + [(reach, reach)] + [(0, 0)] * (grid.ndim - a - 1), mode=mode)
+            f = jnp.pad(f, [(0, 0)] * (lead + a) + [(reach, reach)] + [(0, 0)] * (nd - a - 1), mode=mode)
 
-        def gather(arr, a):
-            if a == grid.ndim:
-                return arr
-            total = 0
-            n = grid.shape[a]
-            for o in offsets:
-                sl = jax.lax.slice_in_dim(arr, reach + o, reach + o + n, axis=lead + a)
-                total = total + kernel(s[a] - o) * gather(sl, a + 1)
-            return total
+        def body(k, total):
+            ks = _outer_index(k, width, nd - 1)
+            start = (0,) * lead + tuple(ks) + (0,)
+            size = f.shape[:lead] + grid.shape[:-1] + (n_last + 2 * reach,)
+            rows = jax.lax.dynamic_slice(f, start, size)
+            wk = 1.0
+            for a, ka in enumerate(ks):
+                wk = wk * jax.lax.dynamic_index_in_dim(w[a], ka, 0, keepdims=False)
+            part = 0
+            for j in range(width):
+                part = part + w[-1][j] * jax.lax.slice_in_dim(rows, j, j + n_last, axis=f.ndim - 1)
+            return total + wk * part
 
-        return gather(padded, 0)
+        zero = jnp.zeros(f.shape[:lead] + grid.shape, f.dtype)
+        return jax.lax.fori_loop(0, width ** (nd - 1), body, zero)
 
     return interpolate
 

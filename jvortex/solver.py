@@ -230,6 +230,8 @@ def make_step(config: Config):
             overflow = overflow | stencil_overflow(grid, dt * first[0], config.max_shift)
             overflow = overflow | stencil_overflow(grid, disp, config.max_shift)
         omega = diffuse(rm.remesh(q, disp), half_nu_dt)
+        # non-finite positions would be dropped silently by index-based remeshing: propagate them
+        omega = jnp.where(jnp.isfinite(jnp.sum(disp)), omega, jnp.nan)
         return State(omega, state.t + dt, state.step + 1, overflow)
 
     return step

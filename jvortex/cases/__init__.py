@@ -1,0 +1,33 @@
+"""Named cases: ``jvortex run CASE`` and ``jvortex validate CASE``.
+
+Each case module defines ``CASE`` (a :class:`~jvortex.cases.base.Case`);
+those with a ``validate`` carry their reference data, citation and tolerance.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from .base import Case, Check, Setup, Validation
+
+_MODULES = {
+    "taylor-green": "taylor_green",
+    "lamb-oseen": "lamb_oseen",
+    "decaying-turbulence": "decaying_turbulence",
+    "vortex-merger": "vortex_merger",
+    "convergence": "convergence",
+    "transport": "transport",
+    "conservation": "conservation",
+}
+
+__all__ = ["Case", "Check", "Setup", "Validation", "get_case", "names"]
+
+
+def names() -> list[str]:
+    return list(_MODULES)
+
+
+def get_case(name: str) -> Case:
+    if name not in _MODULES:
+        raise ValueError(f"case={name!r}: unknown; available cases are {names()}")
+    return importlib.import_module(f"{__name__}.{_MODULES[name]}").CASE

@@ -1,0 +1,141 @@
+"""What a named case is: a setup for ``jvortex run`` and, where a reference
+exists, a validation for ``jvortex validate``.
+
+A case is a :class:`Case` with
+
+* ``defaults``: the parameters ``--set key=value`` may override (their types
+  are taken from the defaults);
+* ``setup(p) -> Setup``: the configuration, initial state, parameters and
+  step counts for the parameter dict ``p``;
+* ``validate(quick, outdir) -> Validation`` (optional): runs the comparison
+  with the case's reference data (stored in the case module, with its
+  citation and tolerance), draws ``<outdir>/<case>.png`` and returns the checks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Any, Callable
+
+__all__ = ["Case", "Setup", "Check", "Validation", "parse_overrides", "steps_for"]
+
+
+@dataclasses.dataclass
+class Setup:
+    config: Any
+    state: Any
+    params: Any
+    n_steps: int
+    save_every: int
+    extras: dict = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass
+class Check:
+    """One compared quantity: ``passed`` is decided by the case's tolerance."""
+
+    name: str
+    value: float
+    reference: Any
+    tolerance: str
+    passed: bool
+
+    def to_dict(self):
+        v = self.value
+        return {
+            "name": self.name,
+            "value": None if v is None or (isinstance(v, float) and not math.isfinite(v)) else v,
+            "reference": self.reference,
+            "tolerance": self.tolerance,
+            "passed": bool(self.passed),
+        }
+
+
+@dataclasses.dataclass
+class Validation:
+    case: str
+    citation: str
+    checks: list
+    figure: str | None = None
+    table: list | None = None  # rows of measured numbers for the README
+    notes: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return all(c.passed for c in self.checks)
+
+    def to_dict(self):
+        return {
+            "case": self.case,
+            "passed": self.passed,
+            "citation": self.citation,
+            "checks": [c.to_dict() for c in self.checks],
+            "figure": self.figure,
+            "table": self.table,
+            "notes": self.notes,
+        }
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, default=float)
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    name: str
+    description: str
+    defaults: dict
+    setup: Callable[[dict], Setup]
+    validate: Callable[..., Validation] | None = None
+
+    def params(self, overrides: dict | None = None) -> dict:
+        p = dict(self.defaults)
+        for k, v in (overrides or {}).items():
+            if k not in p:
+                raise ValueError(f"--set {k}=...: unknown key for case {self.name!r}; allowed keys are {sorted(p)}")
+            p[k] = _coerce(self.defaults[k], v, k)
+        return p
+
+
+def _coerce(default, value, key):
+    if not isinstance(value, str):
+        return value
+    try:
+        if isinstance(default, bool):
+            if value.lower() in ("1", "true", "yes", "on"):
+                return True
+            if value.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+        if isinstance(default, int):
+            return int(value)
+        if isinstance(default, float):
+            return float(value)
+        if isinstance(default, (tuple, list)):
+            return tuple(float(x) for x in value.split(","))
+    except ValueError:
+        raise ValueError(f"--set {key}={value!r}: expected a value of type {type(default).__name__}") from None
+    return value
+
+
+def parse_overrides(items) -> dict:
+    """``["a=1", "b=x"] -> {"a": "1", "b": "x"}`` with a clear error for malformed items."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected key=value")
+        k, v = item.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def steps_for(t_end: float, dt_max: float, n_saves: int = 10):
+    """``(n_steps, save_every, dt)``: the fewest steps of at most ``dt_max`` that
+    reach ``t_end`` exactly, rounded up to a multiple of ``n_saves`` saves."""
+    if not (dt_max > 0 and math.isfinite(dt_max)):
+        raise ValueError(f"dt_max={dt_max!r}: must be finite and > 0")
+    n = max(1, math.ceil(t_end / dt_max - 1e-9))
+    save_every = max(1, math.ceil(n / n_saves))
+    n = save_every * math.ceil(n / save_every)
+    return n, save_every, t_end / n

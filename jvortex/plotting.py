@@ -1,0 +1,56 @@
+"""Pictures (matplotlib, Agg backend; host side)."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["figure", "plot_vorticity", "save"]
+
+
+def figure(*args, **kwargs):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt.subplots(*args, **kwargs)
+
+
+def save(fig, path):
+    import matplotlib.pyplot as plt
+
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def vorticity_image(ax, grid, omega, title=None, vmax=None):
+    """Draw a 2-D vorticity field (3-D: the vorticity magnitude on the mid plane z)."""
+    omega = np.asarray(omega)
+    if grid.ndim == 3:
+        mid = grid.shape[2] // 2
+        omega = np.sqrt(np.sum(omega[..., mid] ** 2, axis=0))
+        cmap, vmin = "viridis", 0.0
+        vmax = vmax or float(omega.max()) or 1.0
+    else:
+        cmap = "RdBu_r"
+        vmax = vmax or float(np.abs(omega).max()) or 1.0
+        vmin = -vmax
+    extent = (grid.lower[0], grid.upper[0], grid.lower[1], grid.upper[1])
+    im = ax.imshow(omega.T, origin="lower", extent=extent, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    if title:
+        ax.set_title(title)
+    return im
+
+
+def plot_vorticity(grid, omega, path, title=None):
+    """Write a PNG of the vorticity to ``path``."""
+    fig, ax = figure(figsize=(5.5, 4.5))
+    im = vorticity_image(ax, grid, omega, title)
+    fig.colorbar(im, ax=ax, label="vorticity" if grid.ndim == 2 else "|vorticity| (z mid-plane)")
+    return save(fig, path)

@@ -1,0 +1,203 @@
+"""Velocity from vorticity: periodic spectral solver and the regularised free-space solver."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jvortex as jv
+from conftest import smooth_periodic_field
+
+
+def modes_2d(grid, rng, n_modes=5, kmax=5):
+    """psi = sum a cos(k.x) + b sin(k.x) and the exact omega = -lap psi, u = (psi_y, -psi_x)."""
+    x, y = grid.mesh()
+    Lx, Ly = grid.length
+    psi = np.zeros(grid.shape)
+    omega = np.zeros(grid.shape)
+    u = np.zeros((2,) + grid.shape)
+    for _ in range(n_modes):
+        mx, my = rng.integers(-kmax, kmax + 1, 2)
+        if mx == my == 0:
+            mx = 1
+        kx, ky = 2 * np.pi * mx / Lx, 2 * np.pi * my / Ly
+        a, b = rng.standard_normal(2)
+        ph = kx * x + ky * y
+        c, s = np.cos(ph), np.sin(ph)
+        psi += a * c + b * s
+        omega += (kx**2 + ky**2) * (a * c + b * s)
+        dpsi = -a * s + b * c  # derivative of (a c + b s) w.r.t. the phase
+        u[0] += ky * dpsi
+        u[1] -= kx * dpsi
+    return omega, u
+
+
+@pytest.mark.parametrize(
+    "grid",
+    [jv.Grid((32, 32), 0.0, 2 * math.pi), jv.Grid((24, 48), (-1.0, 0.5), (0.0, 2.5)), jv.Grid((33, 33), 0.0, 3.0)],
+    ids=["2pi", "offset-rectangle", "odd"],
+)
+def test_periodic_2d_exact_for_fourier_modes(grid, rng):
+    omega, u = modes_2d(grid, rng)
+    got = jv.make_velocity_solver(grid)(jnp.asarray(omega))
+    assert got.shape == (2,) + grid.shape
+    np.testing.assert_allclose(got, u, atol=1e-12 * np.max(np.abs(u)))
+
+
+def test_periodic_2d_divergence_free(rng):
+    g = jv.Grid((32, 32), 0.0, 1.0)
+    omega = jnp.asarray(rng.standard_normal(g.shape))  # white noise, Nyquist modes included
+    u = jv.make_velocity_solver(g)(omega)
+    gu = jv.make_gradient(g)(u)  # gu[i, j] = d_j u_i
+    assert gu.shape == (2, 2) + g.shape
+    div = gu[0, 0] + gu[1, 1]
+    assert float(jnp.max(jnp.abs(div))) < 1e-12 * float(jnp.max(jnp.abs(gu)))
+    assert abs(float(jnp.mean(u[0]))) < 1e-14 and abs(float(jnp.mean(u[1]))) < 1e-14
+
+
+def test_periodic_2d_curl_recovers_vorticity(rng):
+    g = jv.Grid((32, 32), 0.0, 2 * math.pi)
+    omega = smooth_periodic_field(g, rng, kmax=6)
+    omega -= omega.mean()
+    u = jv.make_velocity_solver(g)(jnp.asarray(omega))
+    gu = jv.make_gradient(g)(u)
+    np.testing.assert_allclose(gu[1, 0] - gu[0, 1], omega, atol=1e-12 * np.max(np.abs(omega)))
+
+
+def test_periodic_2d_mean_is_ignored(rng):
+    g = jv.Grid((16, 16), 0.0, 2 * math.pi)
+    omega = smooth_periodic_field(g, rng)
+    v = jv.make_velocity_solver(g)
+    np.testing.assert_allclose(v(jnp.asarray(omega + 3.0)), v(jnp.asarray(omega)), atol=1e-13)
+
+
+def test_periodic_3d_abc_flow_is_its_own_vorticity():
+    """ABC flow is Beltrami with curl u = u, so velocity(u) == u."""
+    g = jv.Grid((16, 16, 16), 0.0, 2 * math.pi)
+    x, y, z = g.mesh()
+    A, B, C = 1.0, 0.7, 0.4
+    u = np.stack([A * np.sin(z) + C * np.cos(y), B * np.sin(x) + A * np.cos(z), C * np.sin(y) + B * np.cos(x)])
+    got = jv.make_velocity_solver(g)(jnp.asarray(u))
+    np.testing.assert_allclose(got, u, atol=1e-12)
+
+
+def test_periodic_3d_curl_of_velocity_is_vorticity(rng):
+    g = jv.Grid((16, 16, 16), 0.0, 2 * math.pi)
+    A = jnp.asarray(np.stack([smooth_periodic_field(g, rng, kmax=3) for _ in range(3)]))
+    grad = jv.make_gradient(g)
+
+    def curl(v):
+        d = grad(v)  # d[i, j] = d_j v_i
+        return jnp.stack([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
+
+    omega = curl(A)  # divergence-free, zero mean
+    u = jv.make_velocity_solver(g)(omega)
+    assert u.shape == (3,) + g.shape
+    scale = float(jnp.max(jnp.abs(omega)))
+    np.testing.assert_allclose(curl(u), omega, atol=1e-12 * scale)
+    d = grad(u)
+    assert float(jnp.max(jnp.abs(d[0, 0] + d[1, 1] + d[2, 2]))) < 1e-12 * scale
+
+
+def gaussian_vortex(grid, s=0.3, gamma=1.7):
+    x, y = grid.mesh()
+    r2 = x**2 + y**2
+    omega = gamma / (np.pi * s**2) * np.exp(-r2 / s**2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fac = np.where(r2 == 0, 0.0, gamma / (2 * np.pi * r2) * (1 - np.exp(-r2 / s**2)))
+    u = np.stack([-y * fac, x * fac])
+    return omega, u
+
+
+@pytest.mark.parametrize("order,final", [(2, 2e-2), (4, 5e-4), (6, 1e-5)])
+def test_unbounded_2d_gaussian_vortex_converges(order, final):
+    """Relative L2 error of u on 32^2, 64^2, 128^2 (eps = 2h): O(h^order) once the core is resolved."""
+    errs = []
+    for n in (32, 64, 128):
+        g = jv.Grid((n, n), -2.0, 2.0, "unbounded")
+        omega, u = gaussian_vortex(g, s=0.5)
+        got = np.asarray(jv.make_velocity_solver(g, order=order)(jnp.asarray(omega)))
+        errs.append(np.linalg.norm(got - u) / np.linalg.norm(u))
+    slopes = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert errs[-1] < final, errs
+    assert slopes[-1] >= order - 0.5, (errs, slopes)
+    assert slopes[0] >= order - 1.0, (errs, slopes)
+
+
+def test_unbounded_2d_far_field_is_point_vortex():
+    """Outside the core the velocity is Gamma/(2 pi r) regardless of the box: no periodic images."""
+    g = jv.Grid((64, 64), -2.0, 2.0, "unbounded")
+    omega, u = gaussian_vortex(g, s=0.2)
+    got = np.asarray(jv.make_velocity_solver(g)(jnp.asarray(omega)))
+    x, y = g.mesh()
+    far = np.hypot(x, y) > 1.5
+    np.testing.assert_allclose(got[:, far], u[:, far], rtol=1e-8, atol=1e-10)
+
+
+def curl_z_gaussian(grid, s=0.5):
+    """u = curl(0, 0, f) for f = exp(-r^2/s^2), and omega = curl u, both exact."""
+    x, y, z = grid.mesh()
+    f = np.exp(-(x**2 + y**2 + z**2) / s**2)
+    c = -2 / s**2
+    u = np.stack([c * y * f, -c * x * f, np.zeros_like(f)])
+    lap_xy = (c + c**2 * x**2) * f + (c + c**2 * y**2) * f
+    omega = np.stack([c**2 * x * z * f, c**2 * y * z * f, -lap_xy])
+    return omega, u
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_unbounded_3d_converges(order):
+    errs = []
+    for n in (24, 48):
+        g = jv.Grid((n, n, n), -2.0, 2.0, "unbounded")
+        omega, u = curl_z_gaussian(g)
+        got = np.asarray(jv.make_velocity_solver(g, order=order, sigma=1.0)(jnp.asarray(omega)))
+        assert got.shape == (3,) + g.shape
+        errs.append(np.linalg.norm(got - u) / np.linalg.norm(u))
+    assert errs[1] < {2: 0.1, 4: 1e-2}[order], errs
+    assert np.log2(errs[0] / errs[1]) >= order - 1.0, errs
+
+
+def test_unbounded_3d_order_6_falls_back_to_4():
+    g = jv.Grid((16, 16, 16), -2.0, 2.0, "unbounded")
+    omega = jnp.asarray(curl_z_gaussian(g)[0])
+    np.testing.assert_array_equal(jv.make_velocity_solver(g, order=6)(omega), jv.make_velocity_solver(g, order=4)(omega))
+
+
+def test_mixed_boundaries_rejected():
+    g = jv.Grid((16, 16), 0.0, 1.0, ("periodic", "unbounded"))
+    with pytest.raises(ValueError, match="boundary"):
+        jv.make_velocity_solver(g)
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "unbounded"])
+def test_wrong_omega_shape(boundary):
+    g = jv.Grid((16, 16), 0.0, 1.0, boundary)
+    v = jv.make_velocity_solver(g)
+    with pytest.raises(ValueError, match="omega.shape"):
+        v(jnp.zeros((16, 8)))
+    with pytest.raises(ValueError, match="omega.shape"):
+        v(jnp.zeros((2, 16, 16)))
+    g3 = jv.Grid((8, 8, 8), 0.0, 1.0, boundary)
+    with pytest.raises(ValueError, match="omega.shape"):
+        jv.make_velocity_solver(g3)(jnp.zeros((8, 8, 8)))
+
+
+def test_bad_unbounded_options():
+    g = jv.Grid((16, 16), 0.0, 1.0, "unbounded")
+    with pytest.raises(ValueError, match="order=3"):
+        jv.make_velocity_solver(g, order=3)
+    for sigma in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="sigma"):
+            jv.make_velocity_solver(g, sigma=sigma)
+
+
+def test_float32_in_float32_out(rng):
+    for boundary in ("periodic", "unbounded"):
+        g = jv.Grid((16, 16), -1.0, 1.0, boundary)
+        omega, _ = gaussian_vortex(g)
+        u = jv.make_velocity_solver(g)(jnp.asarray(omega, jnp.float32))
+        assert u.dtype == jnp.float32
+        u64 = jv.make_velocity_solver(g)(jnp.asarray(omega))
+        np.testing.assert_allclose(u, u64, atol=1e-5 * float(jnp.max(jnp.abs(u64))))

@@ -1,0 +1,282 @@
+"""Particle <-> grid remeshing and interpolation, stencil and scatter forms."""
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jvortex as jv
+from jvortex.remesh import stencil_overflow
+
+KERNELS = ["linear", "m4p", "lambda42", "lambda64"]
+METHODS = ["stencil", "scatter"]
+PERIODIC = jv.Grid((16, 16), (0.0, 0.0), (2 * math.pi, 2 * math.pi), "periodic")
+UNBOUNDED = jv.Grid((24, 24), (-1.0, -1.0), (1.0, 1.0), "unbounded")
+
+
+@functools.lru_cache(maxsize=None)
+def remesher(grid, kernel, method, max_shift=2):
+    # eager on purpose: jit-compiling the unrolled lambda64 stencils costs far more than running them
+    rm = jv.make_remesher(grid, kernel, method, max_shift)
+    return rm.remesh, rm.interpolate
+
+
+def random_disp(grid, rng, amplitude=1.4, bulk=(0.0, 0.0)):
+    """Displacement in physical units: a bulk part plus uniform excursions of at most ``amplitude`` cells."""
+    s = rng.uniform(-amplitude, amplitude, (grid.ndim,) + grid.shape)
+    s -= s.mean(axis=tuple(range(1, s.ndim)), keepdims=True)  # the rounded mean is exactly the bulk shift
+    s += np.reshape(bulk, (-1,) + (1,) * grid.ndim)
+    return jnp.asarray(s * grid.h)
+
+
+def brute_weights(grid, kernel, disp):
+    """Per axis, the (particles x nodes) weight matrix W((x_p - x_j)/h), with periodic images."""
+    k = jv.get_kernel(kernel)
+    idx = np.indices(grid.shape).reshape(grid.ndim, -1)
+    pos = idx + np.asarray(disp).reshape(grid.ndim, -1) / grid.h
+    mats = []
+    for a, n in enumerate(grid.shape):
+        delta = pos[a][:, None] - np.arange(n)[None, :]
+        if grid.periodic[a]:
+            delta = np.mod(delta + n / 2, n) - n / 2
+        mats.append(np.asarray(k(delta)))
+    return mats
+
+
+def brute_remesh(grid, kernel, q, disp):
+    w0, w1 = brute_weights(grid, kernel, disp)
+    return np.einsum("p,pi,pj->ij", np.asarray(q).ravel(), w0, w1)
+
+
+def brute_interp(grid, kernel, f, disp):
+    w0, w1 = brute_weights(grid, kernel, disp)
+    return np.einsum("ij,pi,pj->p", np.asarray(f), w0, w1).reshape(grid.shape)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+def test_matches_direct_sum_periodic(kernel, method, rng):
+    q = jnp.asarray(rng.standard_normal(PERIODIC.shape))
+    disp = random_disp(PERIODIC, rng, bulk=(3.0, -2.0))
+    rem, interp = remesher(PERIODIC, kernel, method)
+    np.testing.assert_allclose(rem(q, disp), brute_remesh(PERIODIC, kernel, q, disp), atol=1e-12)
+    np.testing.assert_allclose(interp(q, disp), brute_interp(PERIODIC, kernel, q, disp), atol=1e-12)
+
+
+@pytest.mark.parametrize("kernel", ["m4p", "lambda64"])
+@pytest.mark.parametrize("method", METHODS)
+def test_matches_direct_sum_unbounded(kernel, method, rng):
+    """Free space: what leaves the box is dropped; no bulk shift."""
+    q = jnp.asarray(rng.standard_normal(UNBOUNDED.shape))
+    disp = random_disp(UNBOUNDED, rng)
+    rem, interp = remesher(UNBOUNDED, kernel, method)
+    np.testing.assert_allclose(rem(q, disp), brute_remesh(UNBOUNDED, kernel, q, disp), atol=1e-12)
+    np.testing.assert_allclose(interp(q, disp), brute_interp(UNBOUNDED, kernel, q, disp), atol=1e-12)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_matches_direct_sum_unbounded_bulk_shift(method, rng):
+    """Free space with a common displacement of several cells (e.g. a free stream): a field that
+    fills the box is carried in by the bulk shift, exactly as the direct sum says."""
+    q = jnp.asarray(rng.standard_normal(UNBOUNDED.shape))
+    disp = random_disp(UNBOUNDED, rng, amplitude=0.4, bulk=(3.0, -2.0))
+    rem, interp = remesher(UNBOUNDED, "m4p", method)
+    np.testing.assert_allclose(rem(q, disp), brute_remesh(UNBOUNDED, "m4p", q, disp), atol=1e-12)
+    np.testing.assert_allclose(interp(q, disp), brute_interp(UNBOUNDED, "m4p", q, disp), atol=1e-12)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+def test_conserves_total(kernel, method, rng):
+    q = jnp.asarray(rng.standard_normal(PERIODIC.shape)) + 0.3
+    disp = random_disp(PERIODIC, rng, bulk=(3.0, -2.0))
+    rem, _ = remesher(PERIODIC, kernel, method)
+    out = rem(q, disp)
+    assert abs(float(jnp.sum(out)) - float(jnp.sum(q))) < 1e-12 * float(jnp.sum(jnp.abs(q)))
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+def test_conserves_moments_compact_field(kernel, method, rng):
+    """Moments x^a y^b with a, b <= order are preserved (tensor-product kernel); free space, compact field."""
+    g = UNBOUNDED
+    order = jv.get_kernel(kernel).order
+    q = np.zeros(g.shape)
+    q[8:16, 8:16] = rng.standard_normal((8, 8))
+    disp = random_disp(g, rng, amplitude=0.9)
+    rem, _ = remesher(g, kernel, method)
+    out = np.asarray(rem(jnp.asarray(q), disp))
+    i, j = (np.indices(g.shape) - 12.0) / 12.0
+    pi, pj = (i + np.asarray(disp[0]) / g.h / 12.0), (j + np.asarray(disp[1]) / g.h / 12.0)
+    for a in range(order + 1):
+        for b in range(order + 1):
+            before = np.sum(q * pi**a * pj**b)
+            after = np.sum(out * i**a * j**b)
+            assert abs(after - before) < 1e-12 * np.sum(np.abs(q)), (a, b, before, after)
+    # and the next moment is not preserved in general
+    a = order + 1
+    assert abs(np.sum(out * i**a) - np.sum(q * pi**a)) > 1e-13 * np.sum(np.abs(q))
+
+
+@pytest.mark.parametrize("kernel", ["m4p", "lambda42"])
+def test_stencil_equals_scatter(kernel, rng):
+    """Both forms agree for excursions within max_shift, with leading component axes."""
+    q = jnp.asarray(rng.standard_normal((2,) + PERIODIC.shape))
+    disp = random_disp(PERIODIC, rng, amplitude=1.9, bulk=(1.0, 0.0))
+    rs, is_ = remesher(PERIODIC, kernel, "stencil")
+    rc, ic = remesher(PERIODIC, kernel, "scatter")
+    np.testing.assert_allclose(rs(q, disp), rc(q, disp), atol=1e-12)
+    np.testing.assert_allclose(is_(q, disp), ic(q, disp), atol=1e-12)
+    out = rs(q, disp)
+    assert out.shape == q.shape
+    np.testing.assert_allclose(out[1], rs(q[1], disp), atol=1e-14)
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("grid", [PERIODIC, UNBOUNDED], ids=["periodic", "unbounded"])
+def test_interpolate_is_transpose_of_remesh(grid, kernel, method, rng):
+    q = jnp.asarray(rng.standard_normal(grid.shape))
+    f = jnp.asarray(rng.standard_normal(grid.shape))
+    bulk = (3.0, -2.0) if grid.all_periodic else (0.0, 0.0)
+    disp = random_disp(grid, rng, bulk=bulk)
+    rem, interp = remesher(grid, kernel, method)
+    lhs = float(jnp.vdot(rem(q, disp), f))
+    rhs = float(jnp.vdot(q, interp(f, disp)))
+    assert abs(lhs - rhs) < 1e-12 * float(jnp.sum(jnp.abs(q)) * jnp.max(jnp.abs(f)))
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+def test_interpolation_exact_for_polynomials(kernel, method, rng):
+    g = UNBOUNDED
+    order = jv.get_kernel(kernel).order
+    c = rng.standard_normal((order + 1, order + 1))
+    x, y = (m / 0.8 for m in g.mesh())
+    f = np.polynomial.polynomial.polyval2d(x, y, c)
+    disp = random_disp(g, rng, amplitude=1.4)
+    _, interp = remesher(g, kernel, method)
+    out = np.asarray(interp(jnp.asarray(f), disp))
+    xp, yp = x + np.asarray(disp[0]) / 0.8, y + np.asarray(disp[1]) / 0.8
+    exact = np.polynomial.polynomial.polyval2d(xp, yp, c)
+    m = jv.get_kernel(kernel).half_support + 2
+    inner = (slice(m, -m), slice(m, -m))
+    np.testing.assert_allclose(out[inner], exact[inner], atol=1e-11 * np.max(np.abs(f)))
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("grid", [PERIODIC, UNBOUNDED], ids=["periodic", "unbounded"])
+def test_zero_displacement_is_identity(grid, kernel, method, rng):
+    q = jnp.asarray(rng.standard_normal(grid.shape))
+    zero = jnp.zeros((2,) + grid.shape)
+    rem, interp = remesher(grid, kernel, method)
+    np.testing.assert_allclose(rem(q, zero), q, atol=1e-15)
+    np.testing.assert_allclose(interp(q, zero), q, atol=1e-15)
+
+
+@pytest.mark.parametrize("kernel", ["m4p", "lambda64"])
+def test_large_uniform_displacement(kernel, rng):
+    """7.3 and -4.6 cells: the stencil form handles it through the bulk shift; both forms equal
+    the exact result for a uniform translation, a kernel-weighted sum of rolled copies."""
+    g = PERIODIC
+    s = (7.3, -4.6)
+    q = jnp.asarray(rng.standard_normal(g.shape))
+    disp = jnp.asarray(np.reshape(s, (2, 1, 1)) * np.ones((2,) + g.shape) * g.h)
+    k = jv.get_kernel(kernel)
+    offsets = np.arange(-15, 16)
+    w0, w1 = np.asarray(k(s[0] - offsets)), np.asarray(k(s[1] - offsets))
+    ref = np.zeros(g.shape)
+    for o0, a in zip(offsets, w0):
+        for o1, b in zip(offsets, w1):
+            if a * b:
+                ref += a * b * np.roll(np.asarray(q), (o0, o1), axis=(0, 1))
+    assert not bool(stencil_overflow(g, disp, 2))
+    for method in METHODS:
+        rem, _ = remesher(g, kernel, method)
+        np.testing.assert_allclose(rem(q, disp), ref, atol=1e-12, err_msg=method)
+
+
+@pytest.mark.parametrize("kernel", ["m4p"])
+@pytest.mark.parametrize("method", METHODS)
+def test_gradient_matches_finite_differences(kernel, method, rng):
+    g = PERIODIC
+    rm = jv.make_remesher(g, kernel, method, 2)
+    wts = jnp.asarray(rng.standard_normal(g.shape))
+
+    def loss(q, disp):
+        r = rm.remesh(q, disp)
+        return jnp.sum(wts * r**2) + jnp.sum(jnp.sin(rm.interpolate(r, disp)))
+
+    q = jnp.asarray(rng.standard_normal(g.shape))
+    disp = random_disp(g, rng, amplitude=1.2, bulk=(1.0, 0.0))
+    dq = jnp.asarray(rng.standard_normal(g.shape))
+    dd = jnp.asarray(rng.standard_normal((2,) + g.shape)) * g.h
+    f = loss
+    gq, gd = jax.grad(loss, argnums=(0, 1))(q, disp)
+    eps = 1e-6
+    fd_q = (f(q + eps * dq, disp) - f(q - eps * dq, disp)) / (2 * eps)
+    fd_d = (f(q, disp + eps * dd) - f(q, disp - eps * dd)) / (2 * eps)
+    np.testing.assert_allclose(float(jnp.vdot(gq, dq)), float(fd_q), rtol=1e-6)
+    np.testing.assert_allclose(float(jnp.vdot(gd, dd)), float(fd_d), rtol=1e-6)
+
+
+def test_3d_periodic_conservation_and_agreement(rng):
+    g = jv.Grid((8, 8, 8), 0.0, 1.0, "periodic")
+    q = jnp.asarray(rng.standard_normal(g.shape))
+    disp = random_disp(g, rng, amplitude=1.5, bulk=(1.0, 0.0, -1.0))
+    a = jv.make_remesher(g, "m4p", "stencil", 2)
+    b = jv.make_remesher(g, "m4p", "scatter")
+    ra, rb = a.remesh(q, disp), b.remesh(q, disp)
+    np.testing.assert_allclose(ra, rb, atol=1e-12)
+    assert abs(float(jnp.sum(ra) - jnp.sum(q))) < 1e-12 * float(jnp.sum(jnp.abs(q)))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_float32_stays_float32(method, rng):
+    q = jnp.asarray(rng.standard_normal(PERIODIC.shape), jnp.float32)
+    disp = random_disp(PERIODIC, rng).astype(jnp.float32)
+    rm = jv.make_remesher(PERIODIC, "m4p", method)
+    out = rm.remesh(q, disp)
+    assert out.dtype == jnp.float32
+    assert rm.interpolate(q, disp).dtype == jnp.float32
+    assert abs(float(jnp.sum(out)) - float(jnp.sum(q))) < 1e-4
+
+
+@pytest.mark.parametrize(
+    "shape,kernel,method,max_shift",
+    [((8, 8), "lambda64", "stencil", 2), ((6, 6), "lambda64", "scatter", 2), ((4, 16), "m4p", "stencil", 1),
+     ((16, 16), "lambda64", "stencil", 5)],
+)
+def test_too_small_grid_raises(shape, kernel, method, max_shift):
+    g = jv.Grid(shape, 0.0, (shape[0], shape[1]), "periodic")
+    with pytest.raises(ValueError, match="shape"):
+        jv.make_remesher(g, kernel, method, max_shift)
+
+
+def test_smallest_grid_accepted():
+    g = jv.Grid((12, 12), 0.0, 1.0, "periodic")
+    jv.make_remesher(g, "lambda64", "stencil", 2)  # reach 5 -> 12 nodes suffice
+    jv.make_remesher(jv.Grid((8, 8), 0.0, 1.0), "lambda64", "scatter")
+
+
+def test_bad_method_and_max_shift():
+    with pytest.raises(ValueError, match="method='gather'"):
+        jv.make_remesher(PERIODIC, "m4p", "gather")
+    with pytest.raises(ValueError, match="max_shift=-1"):
+        jv.make_remesher(PERIODIC, "m4p", "stencil", -1)
+    with pytest.raises(ValueError, match="kernel='nope'"):
+        jv.make_remesher(PERIODIC, "nope")
+
+
+def test_stencil_overflow_flag(rng):
+    g = PERIODIC
+    disp = random_disp(g, rng, amplitude=1.9, bulk=(5.0, 0.0))
+    assert not bool(stencil_overflow(g, disp, 2))
+    bad = disp.at[0, 3, 4].add(2.5 * g.h)
+    assert bool(stencil_overflow(g, bad, 2))
+    assert bool(stencil_overflow(g, disp, 1))
+    assert not bool(stencil_overflow(g, bad, 5))

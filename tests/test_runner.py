@@ -34,7 +34,7 @@ def test_blow_up_stops_with_step_time_and_cfl_and_keeps_output(tmp_path):
     # 8x the explicit diffusion limit on the unbounded grid: the checkerboard mode grows ~50x per step
     lim = jv.dt_limits(s.config, s.state.omega, float(s.params.nu))["diffusion"]
     s.params = jv.make_params(float(s.params.nu), 8 * lim)
-    s.n_steps, s.save_every = 200, 5
+    s.n_steps, s.save_every = 50, 1
     path = tmp_path / "blow.h5"
     with pytest.raises(SimulationError, match=r"at step \d+ \(t = .*Lagrangian CFL number .* is [0-9.e+]+ \(limit 10\).*diffusion number"):
         with RunWriter(str(path), s.config.omega_shape, {"case": case.name}) as w:

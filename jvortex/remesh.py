@@ -32,6 +32,7 @@ dropped (free space, zero outside).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from typing import Callable
 
 import jax
@@ -128,44 +129,20 @@ def _shift_field(grid, f, n0, sign):
     return f
 
 
-def _pad_axis(x, axis, before, after):
-    pad = [(0, 0)] * x.ndim
-    pad[axis] = (before, after)
-    return jnp.pad(x, pad)
-
-
-def _fold_halo(grid, out, lead, halo):
-    """Remove the halo of width ``halo`` on every axis, wrapping it back on periodic axes."""
-    for a in range(grid.ndim):
-        ax = lead + a
-        n = grid.shape[a]
-        core = jax.lax.slice_in_dim(out, halo, halo + n, axis=ax)
-        if grid.periodic[a] and halo > 0:
-            left = jax.lax.slice_in_dim(out, 0, halo, axis=ax)
-            right = jax.lax.slice_in_dim(out, halo + n, 2 * halo + n, axis=ax)
-            zeros = jnp.zeros_like(jax.lax.slice_in_dim(core, 0, n - halo, axis=ax))
-            core = core + jnp.concatenate([right, zeros], axis=ax) + jnp.concatenate([zeros, left], axis=ax)
-        out = core
-    return out
-
-
 # ----------------------------------------------------------------- stencil form
-# Every output node receives from the particles born within ``reach`` cells of
-# it. The offsets of all axes but the last run in a ``fori_loop`` (so the
-# program stays small whatever the reach); the last axis' offsets are unrolled.
+# Gather form: node i collects from the particles born at i - o for every offset
+# o in [-reach, reach]^d, with the particles' kernel weights W(s - o) computed
+# once. Each term is an elementwise product of shifted views, so XLA fuses them
+# into a few passes over memory. Offsets of the last two axes are unrolled;
+# those of any other axis (3-D), and of every axis but the last when the reach
+# is large, run in a ``fori_loop`` to keep the program small.
+_UNROLL_WIDTH = 7
+
+
 def _offset_weights(grid, kernel, s, reach):
     """Per axis, ``W(s_a - o)`` for ``o = -reach .. reach`` stacked on a new leading axis."""
     offs = jnp.arange(-reach, reach + 1, dtype=s.dtype).reshape((-1,) + (1,) * grid.ndim)
     return [kernel(s[a][None] - offs) for a in range(grid.ndim)]
-
-
-def _outer_index(k, width, n_outer):
-    """Unravel the loop counter ``k`` into per-axis offset indices (0 .. width-1)."""
-    idx = []
-    for _ in range(n_outer):
-        idx.append(k % width)
-        k = k // width
-    return idx[::-1]
 
 
 def _residual(grid, disp, dtype):
@@ -174,35 +151,65 @@ def _residual(grid, disp, dtype):
     return s - n0.reshape((-1,) + (1,) * grid.ndim).astype(s.dtype), n0
 
 
+def _pad_spatial(grid, x, lead, reach):
+    for a in range(grid.ndim):
+        mode = "wrap" if grid.periodic[a] else "constant"
+        x = jnp.pad(x, [(0, 0)] * (lead + a) + [(reach, reach)] + [(0, 0)] * (grid.ndim - a - 1), mode=mode)
+    return x
+
+
+def _sum_offsets(grid, width, term, zero):
+    """``sum over ks in [0, width)^ndim of term(ks)``; ``ks`` entries are ints or traced ints."""
+    nd = grid.ndim
+    n_unrolled = nd if (nd == 2 and width <= _UNROLL_WIDTH) else 1 if width > _UNROLL_WIDTH else 2
+    n_loop = nd - n_unrolled
+
+    def unrolled_sum(outer):
+        total = zero
+        for inner in itertools.product(range(width), repeat=n_unrolled):
+            total = total + term(tuple(outer) + inner)
+        return total
+
+    if n_loop == 0:
+        return unrolled_sum(())
+
+    def body(k, total):
+        outer, kk = [], k
+        for _ in range(n_loop):
+            outer.append(kk % width)
+            kk = kk // width
+        return total + unrolled_sum(outer[::-1])
+
+    return jax.lax.fori_loop(0, width**n_loop, body, zero)
+
+
+def _take(x, start, size):
+    """Slice ``x`` (static when ``start`` is static, else ``dynamic_slice``)."""
+    if all(isinstance(s_, int) for s_ in start):
+        return jax.lax.slice(x, start, tuple(a + b for a, b in zip(start, size)))
+    return jax.lax.dynamic_slice(x, start, size)
+
+
 def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
     reach = kernel.half_support - 1 + max_shift
     width = 2 * reach + 1
     nd = grid.ndim
-    n_last = grid.shape[-1]
 
     def remesh(q, disp):
         lead = q.ndim - nd
         s, n0 = _residual(grid, disp, q.dtype)
-        w = _offset_weights(grid, kernel, s, reach)
-        w_last = [w[-1][j] for j in range(width)]
-        acc = jnp.zeros(q.shape[:lead] + tuple(n + 2 * reach for n in grid.shape), q.dtype)
+        w = [_pad_spatial(grid, wa, 1, reach) for wa in _offset_weights(grid, kernel, s, reach)]
+        qp = _pad_spatial(grid, q, lead, reach)
 
-        def body(k, acc):
-            ks = _outer_index(k, width, nd - 1)
-            qw = q
-            for a, ka in enumerate(ks):
-                qw = qw * jax.lax.dynamic_index_in_dim(w[a], ka, 0, keepdims=False)
-            # the last axis: unrolled shifts of the row block
-            block = 0
-            for j in range(width):
-                block = block + _pad_axis(qw * w_last[j], q.ndim - 1, j, width - 1 - j)
-            start = (0,) * lead + tuple(ks) + (0,)
-            size = q.shape[: q.ndim - 1] + (n_last + 2 * reach,)
-            cur = jax.lax.dynamic_slice(acc, start, size)
-            return jax.lax.dynamic_update_slice(acc, cur + block, start)
+        def term(ks):
+            # the particle born at i - o sits at padded index i + (reach - o) = i + (width - 1 - k)
+            start = tuple(width - 1 - k for k in ks)
+            val = _take(qp, (0,) * lead + start, q.shape)
+            for a, k in enumerate(ks):
+                val = val * _take(w[a], (k,) + start, (1,) + grid.shape)[0]
+            return val
 
-        acc = jax.lax.fori_loop(0, width ** (nd - 1), body, acc)
-        out = _fold_halo(grid, acc, lead, reach)
+        out = _sum_offsets(grid, width, term, jnp.zeros_like(q))
         return _shift_field(grid, out, n0, +1)
 
     return remesh
@@ -212,32 +219,23 @@ def _stencil_interp(grid: Grid, kernel: Kernel, max_shift: int):
     reach = kernel.half_support - 1 + max_shift
     width = 2 * reach + 1
     nd = grid.ndim
-    n_last = grid.shape[-1]
 
     def interpolate(f, disp):
         lead = f.ndim - nd
         s, n0 = _residual(grid, disp, f.dtype)
         w = _offset_weights(grid, kernel, s, reach)
-        f = _shift_field(grid, f, n0, -1)
-        for a in range(nd):
-            mode = "wrap" if grid.periodic[a] else "constant"
-            f = jnp.pad(f, [(0, 0)] * (lead + a) + [(reach, reach)] + [(0, 0)] * (nd - a - 1), mode=mode)
+        fp = _pad_spatial(grid, _shift_field(grid, f, n0, -1), lead, reach)
+        out_shape = f.shape[:lead] + grid.shape
 
-        def body(k, total):
-            ks = _outer_index(k, width, nd - 1)
-            start = (0,) * lead + tuple(ks) + (0,)
-            size = f.shape[:lead] + grid.shape[:-1] + (n_last + 2 * reach,)
-            rows = jax.lax.dynamic_slice(f, start, size)
-            wk = 1.0
-            for a, ka in enumerate(ks):
-                wk = wk * jax.lax.dynamic_index_in_dim(w[a], ka, 0, keepdims=False)
-            part = 0
-            for j in range(width):
-                part = part + w[-1][j] * jax.lax.slice_in_dim(rows, j, j + n_last, axis=f.ndim - 1)
-            return total + wk * part
+        def term(ks):
+            # node i + o of the particle born at i, o = k - reach: padded index i + k
+            val = _take(fp, (0,) * lead + tuple(ks), out_shape)
+            for a, k in enumerate(ks):
+                wk = w[a][k] if isinstance(k, int) else jax.lax.dynamic_index_in_dim(w[a], k, 0, keepdims=False)
+                val = val * wk
+            return val
 
-        zero = jnp.zeros(f.shape[:lead] + grid.shape, f.dtype)
-        return jax.lax.fori_loop(0, width ** (nd - 1), body, zero)
+        return _sum_offsets(grid, width, term, jnp.zeros(out_shape, f.dtype))
 
     return interpolate
 

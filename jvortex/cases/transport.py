@@ -29,11 +29,14 @@ CITATION = "Lamb-Oseen vortex (Oseen 1912; Lamb 1932) translated by a uniform st
 U_INF = (1.0, 0.5)
 CFLS = (0.1, 0.25, 0.5, 1.0)
 KERNELS = ("m4p", "lambda42", "lambda64")
-# Tolerances at 128^2 (h = 0.049, core radius 0.4 = 8 h): centroid within h/20
-# of the exact position at every save; profile relative L2 error <= 2 % (M4'
-# at CFL 1 is the worst case) -- the quick run (64^2) gets twice the error bound.
+# Tolerances at 128^2 (h = 0.049, core radius 0.4 = 8 h), RK4: centroid within
+# h/20 of the exact position at every save; profile relative L2 error <= 1 % up
+# to CFL 0.5 and <= 5 % at CFL 1, where the rotation inside the core (about
+# 1 rad per step) dominates the time error. RK2 has a 16 % profile error at CFL
+# 1 on this case (third-order local error of the core rotation), hence RK4 here.
+# The quick run (64^2) has 2-4x the M4' kernel error: 5 % and 8 %.
 TOL_POS = 0.05
-TOL_PROFILE = 0.02
+TOL_PROFILE = {False: (0.01, 0.05), True: (0.05, 0.08)}  # quick -> (CFL <= 0.5, CFL 1)
 
 
 def exact(grid, t, p):
@@ -75,7 +78,6 @@ def setup(p) -> Setup:
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     n = 64 if quick else 128
-    f = 2.0 if quick else 1.0
     checks, rows = [], []
     fig, axes = figure(1, 2, figsize=(12, 4.5))
     for k in KERNELS:
@@ -92,20 +94,20 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
                 pos_err = max(pos_err, float(np.max(np.abs(d))) / grid.h)
             we, _ = exact(grid, float(state.t), p)
             prof = float(np.linalg.norm(np.asarray(state.omega) - we) / np.linalg.norm(we))
-            ok = (pos_err <= TOL_POS * f) and (prof <= TOL_PROFILE * f) and not bool(state.overflow)
+            tol = TOL_PROFILE[quick][0 if cfl <= 0.5 else 1]
+            ok = (pos_err <= TOL_POS) and (prof <= tol) and not bool(state.overflow)
             rows.append({"kernel": k, "cfl": cfl, "steps": s.n_steps, "dt": float(s.params.dt),
                          "max_shift": s.config.max_shift, "position_error_cells": pos_err, "profile_error": prof})
             checks.append(Check(f"{k} CFL {cfl}: max centroid error (cells), profile rel. L2 error",
-                                [pos_err, prof], "exact", f"<= {TOL_POS * f:g} cells, <= {TOL_PROFILE * f:g}", ok))
+                                [pos_err, prof], "exact", f"<= {TOL_POS:g} cells, <= {tol:g}", ok))
             perr_curve.append(prof)
         axes[0].semilogy(CFLS, perr_curve, "o-", label=k)
         if k == "lambda42":
-            j = grid.shape[1] // 2
             c = int(round(float(centroid(grid, state.omega)[1]) / grid.h)) % grid.shape[1]
             axes[1].plot(grid.axes()[0], np.asarray(state.omega)[:, c], "o", ms=3, label=f"jvortex {k}, CFL 1")
             axes[1].plot(grid.axes()[0], we[:, c], "k-", lw=1, label="exact")
-            del j
-    axes[0].axhline(TOL_PROFILE * f, color="r", ls="--", label="tolerance")
+    for tol in TOL_PROFILE[quick]:
+        axes[0].axhline(tol, color="r", ls="--", lw=0.8)
     axes[0].set(xlabel="Lagrangian CFL", ylabel="profile rel. L2 error at T", title=f"vortex carried once across ({n}^2)")
     axes[0].legend()
     axes[1].set(xlabel="x (through the vortex centre)", ylabel="omega", title="profile after one crossing")
@@ -118,7 +120,7 @@ CASE = Case(
     name="transport",
     description="Lamb-Oseen vortex carried once across a periodic box by a uniform stream",
     defaults={"n": 128, "gamma": 1.0, "nu": 1e-4, "t0": 400.0, "x0": (2.0, 3.0), "t_end": 2 * math.pi,
-              "cfl": 0.5, "kernel": "m4p", "scheme": "rk2"},
+              "cfl": 0.5, "kernel": "m4p", "scheme": "rk4"},
     setup=setup,
     validate=validate,
 )

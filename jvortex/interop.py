@@ -46,7 +46,8 @@ def filtered_vorticity(grid: Grid, seed: int = 0, max_velocity: float = 7.0, pea
 
     The velocity components (staggered in jax-cfd) are treated as samples on
     the periodic grid; the vorticity :math:`\\partial_x v - \\partial_y u` is
-    taken spectrally, so the field is band-limited and exactly periodic.
+    taken spectrally and its Nyquist modes dropped, so the field is exactly
+    periodic and band-limited.
     """
     from jax_cfd.base import initial_conditions
 
@@ -56,8 +57,11 @@ def filtered_vorticity(grid: Grid, seed: int = 0, max_velocity: float = 7.0, pea
     v = initial_conditions.filtered_velocity_field(jax.random.PRNGKey(seed), cfd_grid, max_velocity, peak_wavenumber)
     u, w = (jnp.asarray(c.data, jnp.float64 if jax.config.jax_enable_x64 else jnp.float32) for c in v)
     kx, ky = (jnp.asarray(k) for k in wavenumbers(grid, zero_nyquist=True))
-    om = jnp.fft.irfftn(1j * kx * jnp.fft.rfftn(w) - 1j * ky * jnp.fft.rfftn(u), s=grid.shape)
-    return om.astype(dtype)
+    oh = 1j * kx * jnp.fft.rfftn(w) - 1j * ky * jnp.fft.rfftn(u)
+    # drop the Nyquist row and column so the field is exactly band-limited (resamples losslessly)
+    keep = [np.abs(k) < np.pi / h - 1e-9 for k, h in zip(wavenumbers(grid), grid.spacing)]
+    oh = oh * jnp.asarray(keep[0] & keep[1])
+    return jnp.fft.irfftn(oh, s=grid.shape).astype(dtype)
 
 
 def spectral_resample(field, shape):

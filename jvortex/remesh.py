@@ -114,19 +114,27 @@ def stencil_overflow(grid: Grid, disp, max_shift: int):
     return jnp.max(excursion) > max_shift
 
 
-def _shift_field(grid, f, n0, sign):
-    """Shift ``f`` by the integer vector ``sign * n0`` (wrap on periodic axes, zero fill otherwise)."""
-    lead = f.ndim - grid.ndim
+def _shift_pad(grid, x, lead, n0, sign, reach):
+    """Shift ``x`` by ``sign * n0`` cells and pad it by ``reach`` on every grid axis.
+
+    Periodic axes: roll, then wrap-pad. Unbounded axes: zero-pad first, then
+    shift with zero fill, so that values within ``reach`` of the box on the
+    shifted side are kept (what leaves the padded box is outside the box).
+    """
     for a in range(grid.ndim):
         ax = lead + a
         k = sign * n0[a]
-        f = jnp.roll(f, k, axis=ax)
-        if not grid.periodic[a]:
-            idx = jnp.arange(grid.shape[a])
-            src = idx - k
-            valid = (src >= 0) & (src < grid.shape[a])
-            f = jnp.where(valid.reshape((-1,) + (1,) * (grid.ndim - a - 1)), f, 0)
-    return f
+        pad = [(0, 0)] * x.ndim
+        pad[ax] = (reach, reach)
+        if grid.periodic[a]:
+            x = jnp.pad(jnp.roll(x, k, axis=ax), pad, mode="wrap")
+        else:
+            x = jnp.roll(jnp.pad(x, pad), k, axis=ax)
+            m = x.shape[ax]
+            src = jnp.arange(m) - k
+            valid = (src >= 0) & (src < m)
+            x = jnp.where(valid.reshape((-1,) + (1,) * (x.ndim - ax - 1)), x, 0)
+    return x
 
 
 # ----------------------------------------------------------------- stencil form
@@ -149,13 +157,6 @@ def _residual(grid, disp, dtype):
     s = _cells(grid, disp).astype(dtype)
     n0 = _bulk_shift(s)
     return s - n0.reshape((-1,) + (1,) * grid.ndim).astype(s.dtype), n0
-
-
-def _pad_spatial(grid, x, lead, reach):
-    for a in range(grid.ndim):
-        mode = "wrap" if grid.periodic[a] else "constant"
-        x = jnp.pad(x, [(0, 0)] * (lead + a) + [(reach, reach)] + [(0, 0)] * (grid.ndim - a - 1), mode=mode)
-    return x
 
 
 def _sum_offsets(grid, width, term, zero):
@@ -198,8 +199,9 @@ def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
     def remesh(q, disp):
         lead = q.ndim - nd
         s, n0 = _residual(grid, disp, q.dtype)
-        w = [_pad_spatial(grid, wa, 1, reach) for wa in _offset_weights(grid, kernel, s, reach)]
-        qp = _pad_spatial(grid, q, lead, reach)
+        # move the particles' birth nodes by the common shift, then gather with the residual
+        w = [_shift_pad(grid, wa, 1, n0, +1, reach) for wa in _offset_weights(grid, kernel, s, reach)]
+        qp = _shift_pad(grid, q, lead, n0, +1, reach)
 
         def term(ks):
             # the particle born at i - o sits at padded index i + (reach - o) = i + (width - 1 - k)
@@ -209,8 +211,7 @@ def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
                 val = val * _take(w[a], (k,) + start, (1,) + grid.shape)[0]
             return val
 
-        out = _sum_offsets(grid, width, term, jnp.zeros_like(q))
-        return _shift_field(grid, out, n0, +1)
+        return _sum_offsets(grid, width, term, jnp.zeros_like(q))
 
     return remesh
 
@@ -224,7 +225,7 @@ def _stencil_interp(grid: Grid, kernel: Kernel, max_shift: int):
         lead = f.ndim - nd
         s, n0 = _residual(grid, disp, f.dtype)
         w = _offset_weights(grid, kernel, s, reach)
-        fp = _pad_spatial(grid, _shift_field(grid, f, n0, -1), lead, reach)
+        fp = _shift_pad(grid, f, lead, n0, -1, reach)
         out_shape = f.shape[:lead] + grid.shape
 
         def term(ks):

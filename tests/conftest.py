@@ -9,7 +9,7 @@ import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
 
 # JAX compiles on first call, so per-example timing is meaningless: no deadline.
-settings.register_profile("jvortex", deadline=None, max_examples=25, derandomize=True)
+settings.register_profile("jvortex", deadline=None, max_examples=25, derandomize=True, database=None)
 settings.load_profile("jvortex")
 
 

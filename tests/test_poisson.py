@@ -193,7 +193,7 @@ def test_bad_unbounded_options():
             jv.make_velocity_solver(g, sigma=sigma)
 
 
-def test_float32_in_float32_out(rng):
+def test_float32_in_float32_out():
     for boundary in ("periodic", "unbounded"):
         g = jv.Grid((16, 16), -1.0, 1.0, boundary)
         omega, _ = gaussian_vortex(g)

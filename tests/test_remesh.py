@@ -19,8 +19,11 @@ UNBOUNDED = jv.Grid((24, 24), (-1.0, -1.0), (1.0, 1.0), "unbounded")
 
 @functools.lru_cache(maxsize=None)
 def remesher(grid, kernel, method, max_shift=2):
-    # eager on purpose: jit-compiling the unrolled lambda64 stencils costs far more than running them
+    """(remesh, interpolate), jitted for the stencil form; the scatter form runs eagerly because
+    compiling its unrolled taps (64 for lambda64 in 2-D) costs far more than running them here."""
     rm = jv.make_remesher(grid, kernel, method, max_shift)
+    if method == "stencil":
+        return jax.jit(rm.remesh), jax.jit(rm.interpolate)
     return rm.remesh, rm.interpolate
 
 
@@ -200,11 +203,9 @@ def test_large_uniform_displacement(kernel, rng):
         np.testing.assert_allclose(rem(q, disp), ref, atol=1e-12, err_msg=method)
 
 
-@pytest.mark.parametrize("kernel", ["m4p"])
-@pytest.mark.parametrize("method", METHODS)
-def test_gradient_matches_finite_differences(kernel, method, rng):
+def check_gradient(kernel, method, max_shift, rng):
     g = PERIODIC
-    rm = jv.make_remesher(g, kernel, method, 2)
+    rm = jv.make_remesher(g, kernel, method, max_shift)
     wts = jnp.asarray(rng.standard_normal(g.shape))
 
     def loss(q, disp):
@@ -212,16 +213,31 @@ def test_gradient_matches_finite_differences(kernel, method, rng):
         return jnp.sum(wts * r**2) + jnp.sum(jnp.sin(rm.interpolate(r, disp)))
 
     q = jnp.asarray(rng.standard_normal(g.shape))
-    disp = random_disp(g, rng, amplitude=1.2, bulk=(1.0, 0.0))
+    disp = random_disp(g, rng, amplitude=max_shift - 0.2, bulk=(1.0, 0.0))
     dq = jnp.asarray(rng.standard_normal(g.shape))
     dd = jnp.asarray(rng.standard_normal((2,) + g.shape)) * g.h
-    f = loss
-    gq, gd = jax.grad(loss, argnums=(0, 1))(q, disp)
+    jit = method == "stencil"  # see remesher()
+    f = jax.jit(loss) if jit else loss
+    grad = jax.grad(loss, argnums=(0, 1))
+    gq, gd = (jax.jit(grad) if jit else grad)(q, disp)
     eps = 1e-6
     fd_q = (f(q + eps * dq, disp) - f(q - eps * dq, disp)) / (2 * eps)
     fd_d = (f(q, disp + eps * dd) - f(q, disp - eps * dd)) / (2 * eps)
     np.testing.assert_allclose(float(jnp.vdot(gq, dq)), float(fd_q), rtol=1e-6)
     np.testing.assert_allclose(float(jnp.vdot(gd, dd)), float(fd_d), rtol=1e-6)
+
+
+@pytest.mark.parametrize("method,max_shift", [("stencil", 1), ("scatter", 2)])
+def test_gradient_matches_finite_differences(method, max_shift, rng):
+    """d/d(strengths) and d/d(positions) of a scalar of remesh and interpolate, m4p."""
+    check_gradient("m4p", method, max_shift, rng)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kernel", ["linear", "lambda42", "lambda64"])
+@pytest.mark.parametrize("method", METHODS)
+def test_gradient_matches_finite_differences_all_kernels(kernel, method, rng):
+    check_gradient(kernel, method, 2, rng)
 
 
 def test_3d_periodic_conservation_and_agreement(rng):
@@ -230,7 +246,7 @@ def test_3d_periodic_conservation_and_agreement(rng):
     disp = random_disp(g, rng, amplitude=1.5, bulk=(1.0, 0.0, -1.0))
     a = jv.make_remesher(g, "m4p", "stencil", 2)
     b = jv.make_remesher(g, "m4p", "scatter")
-    ra, rb = a.remesh(q, disp), b.remesh(q, disp)
+    ra, rb = jax.jit(a.remesh)(q, disp), b.remesh(q, disp)
     np.testing.assert_allclose(ra, rb, atol=1e-12)
     assert abs(float(jnp.sum(ra) - jnp.sum(q))) < 1e-12 * float(jnp.sum(jnp.abs(q)))
 
@@ -239,10 +255,10 @@ def test_3d_periodic_conservation_and_agreement(rng):
 def test_float32_stays_float32(method, rng):
     q = jnp.asarray(rng.standard_normal(PERIODIC.shape), jnp.float32)
     disp = random_disp(PERIODIC, rng).astype(jnp.float32)
-    rm = jv.make_remesher(PERIODIC, "m4p", method)
-    out = rm.remesh(q, disp)
+    rem, interp = remesher(PERIODIC, "m4p", method)
+    out = rem(q, disp)
     assert out.dtype == jnp.float32
-    assert rm.interpolate(q, disp).dtype == jnp.float32
+    assert interp(q, disp).dtype == jnp.float32
     assert abs(float(jnp.sum(out)) - float(jnp.sum(q))) < 1e-4
 
 

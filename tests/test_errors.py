@@ -1,0 +1,150 @@
+"""Bad input is rejected with a ValueError that names the argument and its value."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jvortex as jv
+
+G = jv.Grid((16, 16), 0.0, 2 * math.pi)
+G3 = jv.Grid((8, 8, 8), 0.0, 2 * math.pi)
+
+
+@pytest.mark.parametrize("name", ["nu", "dt"])
+@pytest.mark.parametrize("value,shown", [(0.0, "0.0"), (-1.0, "-1.0"), (math.nan, "nan"), (math.inf, "inf"),
+                                         (-math.inf, "-inf")])
+def test_make_params_rejects(name, value, shown):
+    kwargs = dict(nu=0.01, dt=0.1)
+    kwargs[name] = value
+    with pytest.raises(ValueError, match=f"{name}={shown}"):
+        jv.make_params(**kwargs)
+
+
+def test_make_params_rejects_bad_entry_in_batch():
+    with pytest.raises(ValueError, match="nu="):
+        jv.make_params(np.array([0.1, 0.0, 0.2]), 0.1)
+
+
+def test_make_params_u_inf():
+    with pytest.raises(ValueError, match="u_inf"):
+        jv.make_params(0.01, 0.1, (1.0, 2.0, 3.0))
+    with pytest.raises(ValueError, match="u_inf"):
+        jv.make_params(0.01, 0.1, (1.0, 2.0), ndim=3)
+    with pytest.raises(ValueError, match="u_inf"):
+        jv.make_params(0.01, 0.1, (1.0, math.nan))
+    p = jv.make_params(0.01, 0.1, ndim=3)
+    np.testing.assert_array_equal(p.u_inf, np.zeros(3))
+
+
+def test_make_params_accepts_tracers():
+    """Inside jit the values are not concrete: no check, no error."""
+    out = jax.jit(lambda nu: jv.make_params(nu, 0.1).nu * 2)(0.5)
+    assert float(out) == 1.0
+
+
+@pytest.mark.parametrize("shape", [(16, 8), (2, 16, 16), (16,), (17, 16)])
+def test_init_state_wrong_shape_2d(shape):
+    cfg = jv.Config(G)
+    with pytest.raises(ValueError, match=r"omega\.shape=" + repr(shape).replace("(", r"\(").replace(")", r"\)")):
+        jv.init_state(cfg, np.zeros(shape))
+
+
+def test_init_state_wrong_shape_3d():
+    cfg = jv.Config(G3)
+    with pytest.raises(ValueError, match="omega.shape"):
+        jv.init_state(cfg, np.zeros((8, 8, 8)))
+    with pytest.raises(ValueError, match="omega.shape"):
+        jv.init_state(cfg, np.zeros((2, 8, 8, 8)))
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.int64, np.bool_, np.complex128])
+def test_init_state_rejects_non_float_dtype(dtype):
+    cfg = jv.Config(G)
+    with pytest.raises(ValueError, match="omega.dtype"):
+        jv.init_state(cfg, np.zeros(G.shape, dtype))
+
+
+def test_init_state_rejects_int_list():
+    with pytest.raises(ValueError, match="omega.dtype"):
+        jv.init_state(jv.Config(G), [[1] * 16] * 16)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_init_state_rejects_non_finite(bad):
+    w = np.zeros(G.shape)
+    w[3, 4] = bad
+    with pytest.raises(ValueError, match="omega"):
+        jv.init_state(jv.Config(G), w)
+    with pytest.raises(ValueError, match="omega"):
+        jv.init_state(jv.Config(G), jnp.asarray(w, jnp.float32))
+
+
+def test_init_state_accepts_float32_and_lists():
+    s = jv.init_state(jv.Config(G), np.zeros(G.shape, np.float32))
+    assert s.omega.dtype == jnp.float32 and s.t.dtype == jnp.float32
+    assert int(s.step) == 0 and not bool(s.overflow)
+    s = jv.init_state(jv.Config(G), [[0.5] * 16] * 16, t=2.0)
+    assert s.omega.dtype == jnp.float64 and float(s.t) == 2.0
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(kernel="m5"), "kernel='m5'"),
+        (dict(scheme="rk3"), "scheme='rk3'"),
+        (dict(remesh="splat"), "remesh='splat'"),
+        (dict(max_shift=0), "max_shift=0"),
+        (dict(max_shift=1.5), "max_shift=1.5"),
+    ],
+)
+def test_config_rejects(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        jv.Config(G, **kwargs)
+
+
+def test_config_rejects_non_grid():
+    with pytest.raises(ValueError, match="grid="):
+        jv.Config((16, 16))
+
+
+@pytest.mark.parametrize("shape,kernel", [((4, 4), "lambda64"), ((8, 8), "lambda64"), ((4, 4), "m4p"),
+                                          ((6, 6), "lambda42")])
+def test_config_rejects_grid_too_small_for_kernel(shape, kernel):
+    g = jv.Grid(shape, 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"grid\.shape=" + repr(shape).replace("(", r"\(").replace(")", r"\)")):
+        jv.Config(g, kernel=kernel)
+
+
+def test_config_accepts_aliases_and_is_hashable():
+    a, b = jv.Config(G), jv.Config(G, kernel="m4p", scheme="rk2", remesh="stencil")
+    assert a == b and hash(a) == hash(b)
+    jv.Config(G, kernel="M4'")
+
+
+def test_grid_rejects_unknown_boundary():
+    with pytest.raises(ValueError, match="boundary='wall'"):
+        jv.Grid((16, 16), 0.0, 1.0, ("periodic", "wall"))
+
+
+def test_unknown_kernel():
+    with pytest.raises(ValueError, match="kernel='gauss'"):
+        jv.get_kernel("gauss")
+
+
+@pytest.mark.parametrize("kwargs,match", [(dict(cfl=0.0), "cfl=0.0"), (dict(cfl=math.inf), "cfl=inf"),
+                                          (dict(nu=-1.0), "nu=-1.0"), (dict(nu=math.nan), "nu=nan")])
+def test_dt_limits_rejects(kwargs, match):
+    x, y = G.mesh()
+    args = dict(nu=0.1, cfl=0.5)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        jv.dt_limits(jv.Config(G), np.sin(x) * np.sin(y), **args)
+
+
+def test_mixed_boundaries_rejected_by_the_step():
+    g = jv.Grid((16, 16), 0.0, 1.0, ("periodic", "unbounded"))
+    with pytest.raises(ValueError, match="boundary"):
+        jv.make_step(jv.Config(g))

@@ -48,7 +48,10 @@ def test_filtered_vorticity_is_curl_of_jax_cfd_velocity():
     k = 2 * np.pi * np.fft.fftfreq(32, g.h)
     k[16] = 0.0  # odd derivative: no Nyquist
     kx, ky = k[:, None], k[None, :]
-    ref = np.real(np.fft.ifft2(1j * kx * np.fft.fft2(vv) - 1j * ky * np.fft.fft2(u)))
+    ref_hat = 1j * kx * np.fft.fft2(vv) - 1j * ky * np.fft.fft2(u)
+    ref_hat[16, :] = 0.0  # the documented band limit: no Nyquist row or column
+    ref_hat[:, 16] = 0.0
+    ref = np.real(np.fft.ifft2(ref_hat))
     np.testing.assert_allclose(w, ref, atol=1e-5 * np.max(np.abs(ref)))
 
 

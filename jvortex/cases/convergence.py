@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 
+import jax
 import numpy as np
 
 from .. import solver
@@ -44,6 +45,16 @@ def slope(sizes, errs):
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    """Runs in float64: in float32 the round-off floor (~3e-5 here) hides the Λ6,4 error at 64^2 and beyond."""
+    was = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    try:
+        return _validate(quick, outdir)
+    finally:
+        jax.config.update("jax_enable_x64", was)
+
+
+def _validate(quick, outdir):
     sizes = (16, 32, 64) if quick else (16, 32, 64, 128)
     checks, rows = [], []
     fig, ax = figure(figsize=(6, 4.5))
@@ -57,7 +68,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
             checks.append(Check(f"{k} fitted slope", sl, MIN_SLOPE[k], f">= {MIN_SLOPE[k]}", sl >= MIN_SLOPE[k]))
     for p, ls in ((2, ":"), (4, "--")):
         ax.loglog(h, 0.5 * (h / h[0]) ** p * 0.1, "k" + ls, lw=0.8, label=f"h^{p}")
-    ax.set(xlabel="h", ylabel="relative L2 error at t = 1", title="Taylor-Green: convergence per kernel (dt ∝ h)")
+    ax.set(xlabel="h", ylabel="relative L2 error at t = 1", title="Taylor-Green: convergence per kernel (dt ∝ h, float64)")
     ax.legend(fontsize=8)
     fig_path = save(fig, os.path.join(outdir, "convergence.png"))
     return Validation("convergence", CITATION, checks, fig_path, rows)

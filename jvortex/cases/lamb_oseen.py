@@ -49,7 +49,7 @@ def setup(p) -> Setup:
     grid = Grid((n, n), -L, L, "unbounded")
     config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], remesh=p["remesh"], max_shift=p["max_shift"])
     X, Y = grid.mesh()
-    omega = jnp.asarray(omega_exact(X, Y, 0.0, p["gamma"], p["nu"], p["t0"]), jnp.float32)
+    omega = jnp.asarray(omega_exact(X, Y, 0.0, p["gamma"], p["nu"], p["t0"]), jnp.result_type(float))
     n_steps, save_every, dt = steps_for(p["t_end"], 0.9 * solver.stable_dt(config, omega, p["nu"], cfl=p["cfl"]))
     params = solver.make_params(p["nu"], dt)
     return Setup(config, solver.init_state(config, omega), params, n_steps, save_every)

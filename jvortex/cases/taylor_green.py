@@ -36,7 +36,7 @@ def setup(p) -> Setup:
     n = p["n"]
     grid = Grid((n, n), 0.0, 2 * math.pi, "periodic")
     config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], remesh=p["remesh"], max_shift=p["max_shift"])
-    omega = jnp.asarray(exact(grid, 0.0, p["nu"]), jnp.float32)
+    omega = jnp.asarray(exact(grid, 0.0, p["nu"]), jnp.result_type(float))
     n_steps, save_every, dt = steps_for(p["t_end"], p["dt"])
     params = solver.make_params(p["nu"], dt)
     return Setup(config, solver.init_state(config, omega), params, n_steps, save_every)

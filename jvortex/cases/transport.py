@@ -64,7 +64,7 @@ def setup(p) -> Setup:
     grid = Grid((n, n), 0.0, 2 * math.pi, "periodic")
     probe = solver.Config(grid, kernel=p["kernel"], remesh="stencil", max_shift=2)
     omega0, _ = exact(grid, 0.0, p)
-    omega0 = jnp.asarray(omega0, jnp.float32)
+    omega0 = jnp.asarray(omega0, jnp.result_type(float))
     lim = solver.dt_limits(probe, omega0, p["nu"], U_INF, cfl=p["cfl"])
     n_steps, save_every, dt = steps_for(p["t_end"], lim["lagrangian"])
     # enough stencil reach for the vortex's own velocity over one step

@@ -25,7 +25,7 @@ def setup(p) -> Setup:
     X, Y = grid.mesh()
     a, b, g = p["core"], p["separation"], p["gamma"]
     omega = sum(g / (math.pi * a**2) * np.exp(-((X - x0) ** 2 + Y**2) / a**2) for x0 in (-b / 2, b / 2))
-    omega = jnp.asarray(omega, jnp.float32)
+    omega = jnp.asarray(omega, jnp.result_type(float))
     dt_max = min(solver.stable_dt(config, omega, p["nu"], cfl=p["cfl"]), p["dt_max"])
     n_steps, save_every, dt = steps_for(p["t_end"], dt_max, n_saves=20)
     params = solver.make_params(p["nu"], dt)

@@ -1,0 +1,290 @@
+"""Benchmarks: ``jvortex bench NAME [--quick] [--json]``.
+
+``BENCHMARKS[name](quick) -> dict`` (JSON-serialisable). Every result has
+``{"name", "rows": [...], "notes", "device", "repeats"}``. Times are medians
+over ``repeats`` samples (5, quick 3) of jitted code after a warm-up call
+(compilation excluded), each ended by ``jax.block_until_ready``; operations
+that take less than ~20 ms are timed in batches and divided. Quantities that
+are compared (ratios) are measured in the same run, interleaved sample by
+sample, so that the load of a shared machine affects both alike.
+
+``step-cost`` -- one full jvortex step (``make_step``, default ``Config``:
+RK2, stencil remeshing, ``max_shift=2``; periodic 2-D, the decaying-turbulence
+field, ``dt`` from ``stable_dt``) against one ``rfft2`` + ``irfft2`` pair on the
+same grid. Rows::
+
+    {"n", "kernel", "fft_pair_ms", "step_ms", "ratio" (step / fft pair, goal <= 6),
+     "velocity_ms", "diffusion_ms", "remesh_ms", "interpolate_ms" (one call each;
+     interpolate: both velocity components), "components_ms" (the step's calls:
+     2 diffusions + 2 velocity solves + 2 remeshes + 1 interpolation)}
+
+``remesh`` -- remeshing (and interpolation) cost per particle, 2-D periodic,
+one particle per node displaced uniformly at random within one cell per axis,
+stencil form (``max_shift=1``, the least that holds this displacement, and the
+default 2) against the scatter form. Rows::
+
+    {"n", "kernel", "method", "max_shift" (None for scatter), "remesh_ns_per_particle",
+     "interpolate_ns_per_particle", "max_abs_diff_vs_scatter" (remeshed field),
+     "scatter_over_stencil" (remesh time ratio, stencil rows only)}
+
+``vs-jaxcfd`` -- error against wall time to the same final time on the
+decaying-turbulence case (:mod:`jvortex.cases.decaying_turbulence`): jvortex
+(each kernel, several schemes / Lagrangian CFL numbers) and jax-cfd's
+spectral CN-RK4 (its stable step at Courant 0.5 and 1.0 on the same grid, and
+on coarser and finer grids), all from the same initial vorticity, errors
+against the 2x-resolution jax-cfd reference truncated to the comparison grid.
+Rows::
+
+    {"solver", "n" (solver grid), "kernel", "scheme", "max_shift", "cfl", "dt", "steps",
+     "rel_l2_error", "wall_s" (median), "compile_s", "overflow",
+     "jaxcfd_wall_at_equal_error_s" (jax-cfd's error-wall frontier interpolated
+     log-log at this error), "equal_error_basis" ("interpolated"; "bound" above
+     the frontier's largest error: the cheapest jax-cfd run with a smaller
+     error; None below its smallest error),
+     "speedup_at_equal_error" (that / wall_s; goal >= 2)}
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import solver
+from .cases import decaying_turbulence as dturb
+from .grid import Grid
+from .interop import spectral_resample
+from .operators import make_diffusion
+from .poisson import make_velocity_solver
+from .remesh import make_remesher
+
+__all__ = ["BENCHMARKS"]
+
+NU = 1e-3
+
+
+def _device() -> str:
+    d = jax.devices()[0]
+    return f"{d.platform}:{d.device_kind} ({platform.processor() or platform.machine()}), jax {jax.__version__}"
+
+
+def _repeats(quick: bool) -> int:
+    return 3 if quick else 5
+
+
+def _interleaved(fns: dict, repeats: int, min_sample_s: float = 0.02) -> dict:
+    """Median seconds per call of each zero-argument function, sampled round-robin.
+
+    Each function is called once (warm-up/compile), then batched so a sample
+    lasts about ``min_sample_s``; the samples of all functions alternate.
+    """
+    batch = {}
+    for k, f in fns.items():
+        jax.block_until_ready(f())
+        t0 = time.perf_counter()
+        jax.block_until_ready(f())
+        one = time.perf_counter() - t0
+        batch[k] = max(1, int(math.ceil(min_sample_s / max(one, 1e-7))))
+    samples = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(batch[k]):
+                out = f()
+            jax.block_until_ready(out)
+            samples[k].append((time.perf_counter() - t0) / batch[k])
+    return {k: float(np.median(v)) for k, v in samples.items()}
+
+
+def _grid(n):
+    return Grid((n, n), 0.0, 2 * math.pi, "periodic")
+
+
+# ----------------------------------------------------------------- step-cost
+def step_cost(quick: bool = False) -> dict:
+    sizes = (128, 256) if quick else (256, 512, 1024)
+    reps = _repeats(quick)
+    rows = []
+    for n in sizes:
+        grid = _grid(n)
+        w = jnp.asarray(dturb.initial_vorticity(n))
+        fft = jax.jit(lambda x: jnp.fft.irfft2(jnp.fft.rfft2(x), s=x.shape))
+        velocity = jax.jit(make_velocity_solver(grid))
+        diffuse = jax.jit(make_diffusion(grid))
+        u = velocity(w)
+        for kernel in ("m4p", "lambda42"):
+            cfg = solver.Config(grid, kernel=kernel)
+            dt = solver.stable_dt(cfg, w, NU)
+            params = solver.make_params(NU, dt)
+            state = solver.init_state(cfg, w)
+            step = jax.jit(solver.make_step(cfg))
+            rm = make_remesher(grid, kernel, cfg.remesh, cfg.max_shift)
+            remesh, interp = jax.jit(rm.remesh), jax.jit(rm.interpolate)
+            disp = dt * u
+            nudt = jnp.asarray(NU * dt / 2, w.dtype)
+            t = _interleaved({
+                "fft": lambda: fft(w), "step": lambda: step(state, params),
+                "velocity": lambda: velocity(w), "diffusion": lambda: diffuse(w, nudt),
+                "remesh": lambda: remesh(w, disp), "interpolate": lambda: interp(u, disp),
+            }, reps)
+            ms = {k: 1e3 * v for k, v in t.items()}
+            rows.append({
+                "n": n, "kernel": kernel, "fft_pair_ms": ms["fft"], "step_ms": ms["step"],
+                "ratio": ms["step"] / ms["fft"], "velocity_ms": ms["velocity"], "diffusion_ms": ms["diffusion"],
+                "remesh_ms": ms["remesh"], "interpolate_ms": ms["interpolate"],
+                "components_ms": 2 * ms["diffusion"] + 2 * ms["velocity"] + 2 * ms["remesh"] + ms["interpolate"],
+            })
+    return {
+        "name": "step-cost", "device": _device(), "repeats": reps, "rows": rows,
+        "notes": ("One jitted make_step (default Config: RK2, stencil, max_shift=2) / one jitted rfft2+irfft2 "
+                  "pair, same grid, interleaved samples; goal ratio <= 6. Components are separately jitted calls "
+                  "(float32): an RK2 step makes 2 diffusions (2 FFT pairs), 2 velocity solves (1 rfft + 2 irfft "
+                  "each), 2 remeshes and 1 two-component interpolation, so ~5 FFT pairs are spent in "
+                  "the spectral parts alone."),
+    }
+
+
+# ----------------------------------------------------------------- remesh
+def remesh_cost(quick: bool = False) -> dict:
+    sizes = (128,) if quick else (256, 512)
+    kernels = ("linear", "m4p", "lambda42", "lambda64")
+    reps = _repeats(quick)
+    rows = []
+    for n in sizes:
+        grid = _grid(n)
+        key = jax.random.PRNGKey(n)
+        k1, k2 = jax.random.split(key)
+        disp = jax.random.uniform(k1, (2, n, n), jnp.float32, -1.0, 1.0) * grid.h
+        q = jax.random.normal(k2, (n, n), jnp.float32)
+        f = jax.random.normal(k2, (2, n, n), jnp.float32)
+        for kernel in kernels:
+            variants = {"scatter": make_remesher(grid, kernel, "scatter")}
+            for ms in (1, 2):
+                variants[f"stencil{ms}"] = make_remesher(grid, kernel, "stencil", ms)
+            fns, outs = {}, {}
+            for name, rm in variants.items():
+                r, i = jax.jit(rm.remesh), jax.jit(rm.interpolate)
+                outs[name] = np.asarray(r(q, disp))
+                fns[name + ":remesh"] = (lambda r=r: r(q, disp))
+                fns[name + ":interp"] = (lambda i=i: i(f, disp))
+            t = _interleaved(fns, reps)
+            npart = n * n
+            for name in variants:
+                stencil = name.startswith("stencil")
+                row = {"n": n, "kernel": kernel, "method": "stencil" if stencil else "scatter",
+                       "max_shift": int(name[-1]) if stencil else None,
+                       "remesh_ns_per_particle": 1e9 * t[name + ":remesh"] / npart,
+                       "interpolate_ns_per_particle": 1e9 * t[name + ":interp"] / npart / 2,
+                       "max_abs_diff_vs_scatter": float(np.max(np.abs(outs[name] - outs["scatter"])))}
+                if stencil:
+                    row["scatter_over_stencil"] = t["scatter:remesh"] / t[name + ":remesh"]
+                rows.append(row)
+    return {
+        "name": "remesh", "device": _device(), "repeats": reps, "rows": rows,
+        "notes": ("2-D periodic, float32, one particle per node, displacement uniform in (-h, h) per axis. "
+                  "interpolate_ns_per_particle is per particle and per field component (2 components "
+                  "interpolated per call). Stencil cost grows with (2*(half_support - 1 + max_shift) + 1)^2 "
+                  "per particle; scatter with support^2."),
+    }
+
+
+# ----------------------------------------------------------------- vs-jaxcfd
+def _frontier(curve):
+    """The (error, wall) points no other point beats in both (sorted by error)."""
+    pts = sorted((e, w) for e, w in curve if e > 0 and math.isfinite(e))
+    front = []
+    for e, w in pts:
+        if not front or w < front[-1][1]:
+            front.append((e, w))
+    return front
+
+
+def _equal_error_wall(curve, err):
+    """jax-cfd's wall time at error ``err`` and how it was found.
+
+    Inside the range of jax-cfd's error-wall frontier: log-log interpolation
+    (``"interpolated"``). Above it: the cheapest jax-cfd run with an error
+    <= ``err`` (``"bound"``: an upper bound on jax-cfd's cost, so the speed-up
+    is a bound in jvortex's favour). Below it: ``(None, None)``.
+    """
+    pts = _frontier(curve)
+    if not pts or err < pts[0][0]:
+        return None, None
+    if err >= pts[-1][0]:
+        return pts[-1][1], ("interpolated" if err == pts[-1][0] else "bound")
+    for (e0, w0), (e1, w1) in zip(pts, pts[1:]):
+        if e0 <= err <= e1:
+            s = (math.log(err) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return math.exp(math.log(w0) + s * (math.log(w1) - math.log(w0))), "interpolated"
+    return None, None
+
+
+def vs_jaxcfd(quick: bool = False) -> dict:
+    reps = _repeats(quick)
+    if quick:
+        n, ref_n, t_end = 64, 128, 0.1
+        cfd_runs = [(48, 1.0), (64, 0.5), (64, 1.0), (96, 1.0)]
+        jv_runs = [(k, "rk2", 2, 0.5) for k in ("m4p", "lambda42", "lambda64")] + [("lambda42", "rk4", 6, 0.5)]
+    else:
+        n, ref_n, t_end = 256, 512, 0.5
+        cfd_runs = [(192, 1.0), (256, 0.5), (256, 1.0), (320, 1.0), (384, 1.0)]
+        jv_runs = [("m4p", "rk2", 2, 0.5), ("m4p", "rk4", 6, 0.5)]
+        for k in ("lambda42", "lambda64"):
+            jv_runs += [(k, "rk2", 2, 0.5), (k, "rk2", 4, 0.25), (k, "rk4", 6, 0.5), (k, "rk4", 6, 0.3)]
+    w0, ref, ref_info = dturb.reference(n, ref_n, NU, t_end)
+    programs = []
+    for m, courant in cfd_runs:
+        w_m = w0 if m == n else spectral_resample(w0, (m, m)).astype(np.float32)
+        programs.append(dturb.jaxcfd_program(w_m, NU, t_end, dturb.jaxcfd_dt(m, NU, courant=courant),
+                                             courant=courant))
+    for kernel, scheme, ms, cfl in jv_runs:
+        programs.append(dturb.jvortex_program(w0, NU, t_end, kernel=kernel, scheme=scheme, max_shift=ms, cfl=cfl))
+    results = dturb.run_programs(programs, reps)
+    rows, curve = [], []
+    for out, info in results[:len(cfd_runs)]:
+        out = out if info["n"] == n else spectral_resample(out, (n, n))
+        e = dturb.rel_l2(out, ref) if info["finite"] else math.inf
+        curve.append((e, info["wall_s"]))
+        rows.append({"solver": "jax-cfd", "n": info["n"], "kernel": None, "scheme": "CN-RK4", "max_shift": None,
+                     "cfl": info["courant"], "dt": info["dt"], "steps": info["n_steps"], "rel_l2_error": e,
+                     "wall_s": info["wall_s"], "compile_s": info["compile_s"], "overflow": None})
+    for out, info in results[len(cfd_runs):]:
+        e = dturb.rel_l2(out, ref) if info["finite"] else math.inf
+        eq, basis = _equal_error_wall(curve, e)
+        rows.append({"solver": "jvortex", "n": n, "kernel": info["kernel"], "scheme": info["scheme"],
+                     "max_shift": info["max_shift"], "cfl": info["cfl"], "dt": info["dt"], "steps": info["n_steps"],
+                     "rel_l2_error": e, "wall_s": info["wall_s"], "compile_s": info["compile_s"],
+                     "overflow": info["overflow"], "jaxcfd_wall_at_equal_error_s": eq, "equal_error_basis": basis,
+                     "speedup_at_equal_error": None if eq is None else eq / info["wall_s"]})
+    for r in rows:
+        if r["solver"] == "jax-cfd":
+            eq, basis = _equal_error_wall(curve, r["rel_l2_error"])
+            r["jaxcfd_wall_at_equal_error_s"], r["equal_error_basis"] = eq, basis
+            r["speedup_at_equal_error"] = None if eq is None else eq / r["wall_s"]
+    return {
+        "name": "vs-jaxcfd", "device": _device(), "repeats": reps, "rows": rows,
+        "reference": {"n": ref_n, "dt": ref_info["dt"], "steps": ref_info["n_steps"], "t_end": t_end},
+        "notes": (f"Decaying turbulence, nu={NU:g}, t={t_end:g}, errors at {n}^2 against jax-cfd {ref_n}^2 (from "
+                  f"the spectrally upsampled {n}^2 field). jax-cfd rows on other grids start from the spectrally "
+                  f"resampled field and are truncated to {n}^2; cfl is their advective Courant number. jvortex "
+                  "rows: stencil remeshing, dt = min(Lagrangian CFL limit, stencil limit) rounded to land on "
+                  "t_end. Wall times: median of repeats, compile excluded, float32; the repeats of all runs are "
+                  "interleaved (round-robin) so that the machine's load affects them alike. Equal-error speed-up: "
+                  "jax-cfd's (error, wall) frontier (runs not beaten in both) interpolated log-log "
+                  "(basis 'interpolated'); above its largest error, the cheapest jax-cfd run with a smaller "
+                  "error (basis 'bound': jax-cfd could be cheaper still, so the speed-up is an upper bound); "
+                  "None below its smallest error. jax-cfd's own stable step is Courant 0.5; Courant 1.0 is "
+                  "also stable here and gives the same error in half the steps, so the other grids use it."),
+    }
+
+
+BENCHMARKS: dict[str, Callable[[bool], dict]] = {
+    "step-cost": step_cost,
+    "remesh": remesh_cost,
+    "vs-jaxcfd": vs_jaxcfd,
+}

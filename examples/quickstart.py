@@ -35,14 +35,13 @@ print("max |omega| per member after one step:", np.asarray(jnp.max(jnp.abs(step(
 
 
 # 5. grad: d(enstrophy after 5 steps) / d(viscosity)
+run5 = jv.make_simulate(config, n_steps=5, save_fields=False)
+
+
 def enstrophy_after(nu):
-    s = state
-    p = jv.Params(nu, params.dt, params.u_inf)
-    one = jv.make_step(config)
-    for _ in range(5):
-        s = one(s, p)
-    return jnp.sum(s.omega**2) * grid.cell_volume
+    _, tr = run5(state, jv.Params(nu, params.dt, params.u_inf))
+    return tr.diagnostics["enstrophy"][-1]
 
 
-g = jax.grad(enstrophy_after)(jnp.float32(0.05))
+g = jax.jit(jax.grad(enstrophy_after))(jnp.float32(0.05))
 print(f"d enstrophy / d nu = {float(g):.4f}")

@@ -56,7 +56,7 @@ def _cmd_run(args):
 
     attrs["jvortex_version"] = __version__
     png = os.path.splitext(out)[0] + ".png"
-    with RunWriter(out, setup.config.omega_shape, attrs) as writer:
+    with RunWriter(out, setup.config.omega_shape, attrs, dtype=setup.state.omega.dtype) as writer:
         try:
             state, hist = run_setup(setup, writer, progress=not args.no_progress, desc=case.name)
         except SimulationError as e:

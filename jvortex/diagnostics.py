@@ -53,7 +53,7 @@ def make_diagnostics(grid: Grid, velocity=None):
             )
             impulse = 0.5 * jnp.sum(cross, axis=(1, 2, 3)) * vol
             enstrophy = jnp.sum(omega**2) * vol
-            maxw = jnp.max(jnp.sqrt(jnp.sum(omega**2, axis=0)))
+            maxw = jnp.sqrt(jnp.max(jnp.sum(omega**2, axis=0)))  # sqrt outside: no 0 * inf in the gradient
         energy = 0.5 * jnp.sum(u**2) * vol
         lcfl = dt * jnp.max(jnp.abs(grad(u)))
         return {

@@ -13,7 +13,7 @@ import numpy as np
 
 from .grid import Grid
 
-__all__ = ["wavenumbers", "make_gradient", "make_diffusion", "velocity_gradient_norm"]
+__all__ = ["wavenumbers", "make_gradient", "make_diffusion"]
 
 
 def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> list[np.ndarray]:
@@ -35,11 +35,25 @@ def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> li
     return ks
 
 
+def _extrapolate_ghosts(f, axis):
+    """Two ghost nodes on each side by cubic extrapolation of the nearest four.
+
+    Fields such as the velocity do not vanish at the edge of an unbounded box,
+    so zero padding would fake a jump there; with cubic ghosts the centred
+    stencil stays third-order accurate up to the edge.
+    """
+    n = f.shape[axis]
+    t = lambda i: jax.lax.index_in_dim(f, i % n, axis)  # noqa: E731
+    lo1 = 4 * t(0) - 6 * t(1) + 4 * t(2) - t(3)
+    lo2 = 4 * lo1 - 6 * t(0) + 4 * t(1) - t(2)
+    hi1 = 4 * t(-1) - 6 * t(-2) + 4 * t(-3) - t(-4)
+    hi2 = 4 * hi1 - 6 * t(-1) + 4 * t(-2) - t(-3)
+    return jnp.concatenate([lo2, lo1, f, hi1, hi2], axis=axis)
+
+
 def _fd_derivative(f, axis, h):
-    """Fourth-order centred first derivative with zero values outside the box."""
-    pad = [(0, 0)] * f.ndim
-    pad[axis] = (2, 2)
-    g = jnp.pad(f, pad)
+    """Fourth-order centred first derivative; cubic-extrapolated ghosts at the box edges."""
+    g = _extrapolate_ghosts(f, axis)
     n = f.shape[axis]
 
     def sl(k):
@@ -52,7 +66,8 @@ def make_gradient(grid: Grid):
     """Return ``grad(f) -> (..., ndim, *shape)``: derivatives of each field along each axis.
 
     Spectral when every axis is periodic, fourth-order centred finite
-    differences (zero outside) otherwise.
+    differences otherwise (cubic-extrapolated ghost nodes at unbounded edges,
+    wrap on periodic axes).
     """
     axes = tuple(range(-grid.ndim, 0))
     if grid.all_periodic:
@@ -137,8 +152,3 @@ def make_diffusion(grid: Grid):
         return out
 
     return diffuse
-
-
-def velocity_gradient_norm(grad_u):
-    r""":math:`\|\nabla u\|_\infty = \max_x \max_{ij} |\partial_j u_i|` from ``grad_u`` of shape ``(ndim, ndim, *shape)``."""
-    return jnp.max(jnp.abs(grad_u))

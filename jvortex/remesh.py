@@ -21,7 +21,8 @@ Two implementations, identical in exact arithmetic:
   rounded mean displacement), so every output node is a sum of a fixed set of
   shifted elementwise products. Cheap on CPU and GPU, and its gradient is
   again a sum of shifts. Displacements beyond ``max_shift`` are flagged by
-  :func:`stencil_overflow` (the solver carries the flag and refuses to go on).
+  :func:`stencil_overflow`: the step ORs it into ``State.overflow`` and the
+  host driver (:mod:`jvortex.runner`) stops the run when it is set.
 * ``"scatter"``: ``.at[].add`` scatter / gather with computed indices. Works
   for any displacement; XLA's scatter is serial on CPU and atomic on GPU.
 

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .diagnostics import make_diagnostics
-from .solver import make_simulate, make_step
+from .solver import _operators, make_simulate, make_step
 
 __all__ = ["SimulationError", "run_setup"]
 
@@ -32,7 +32,7 @@ def _first_bad_step(config, state, params, n, max_lcfl):
     Returns ``(step, t, lagrangian_cfl_after, finite, overflow)`` or ``None``.
     """
     step = jax.jit(make_step(config))
-    diag = jax.jit(make_diagnostics(config.grid))
+    diag = jax.jit(make_diagnostics(config.grid, _operators(config)[0]))
     prev = state
     for _ in range(n):
         new = step(prev, params)
@@ -65,7 +65,9 @@ def _raise(config, params, start, every, max_lcfl, end_state):
             f"remesh='scatter'. {kept}"
         )
     dn = _diffusion_number(config, params)
-    diff = "" if dn is None else f"; the diffusion number nu*dt/h^2 is {dn:.3g} (stable <= 0.5/d)"
+    n_unb = sum(not p for p in config.grid.periodic)
+    diff = "" if dn is None else (f"; the diffusion number nu*dt/h^2 is {dn:.3g} (explicit diffusion on "
+                                  f"{n_unb} unbounded axes is stable up to {1 / n_unb:.3g})")
     what = "the vorticity became non-finite" if not finite else "the run became unstable"
     raise SimulationError(
         f"{what} at step {k} (t = {t:.6g}): the Lagrangian CFL number dt*max|grad u| is {lcfl:.3g} "

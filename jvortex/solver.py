@@ -206,20 +206,25 @@ def make_step(config: Config):
     stencil = config.remesh == "stencil"
 
     def field_rates(omega, u_inf):
-        u = velocity(omega) + u_inf.astype(omega.dtype).reshape((nd,) + (1,) * nd)
-        if nd == 2:
-            return u, None
-        g = grad(u)  # g[i, j] = d_j u_i
-        stretch = jnp.einsum("j...,ij...->i...", omega, g)
-        return u, stretch
+        u = velocity(omega)
+        stretch = None
+        if nd == 3:
+            g = grad(u)  # g[i, j] = d_j u_i (of the induced velocity: U_inf has none)
+            stretch = jnp.einsum("j...,ij...->i...", omega, g)
+        return u + u_inf.astype(omega.dtype).reshape((nd,) + (1,) * nd), stretch
 
     def step(state: State, params: Params) -> State:
+        if jnp.shape(params.u_inf) != (nd,):
+            raise ValueError(f"params.u_inf.shape={jnp.shape(params.u_inf)!r}: expected ({nd},) for this grid")
         dt = params.dt.astype(state.omega.dtype)
         half_nu_dt = params.nu.astype(state.omega.dtype) * dt / 2
         omega = diffuse(state.omega, half_nu_dt)
         first = field_rates(omega, params.u_inf)
+        flags = []  # stencil overflow of every remeshed stage (collected while tracing)
 
         def rates(disp, q):
+            if stencil:
+                flags.append(stencil_overflow(grid, disp, config.max_shift))
             w = rm.remesh(q, disp)
             u, s = field_rates(w, params.u_inf)
             return rm.interpolate(u, disp), (None if s is None else rm.interpolate(s, disp))
@@ -227,8 +232,8 @@ def make_step(config: Config):
         disp, q = rk_transport(rates, omega, dt, config.scheme, first)
         overflow = state.overflow
         if stencil:
-            overflow = overflow | stencil_overflow(grid, dt * first[0], config.max_shift)
-            overflow = overflow | stencil_overflow(grid, disp, config.max_shift)
+            for flag in flags + [stencil_overflow(grid, disp, config.max_shift)]:
+                overflow = overflow | flag
         omega = diffuse(rm.remesh(q, disp), half_nu_dt)
         # non-finite positions would be dropped silently by index-based remeshing: propagate them
         omega = jnp.where(jnp.isfinite(jnp.sum(disp)), omega, jnp.nan)
@@ -309,9 +314,8 @@ def dt_limits(config: Config, omega, nu, u_inf=None, cfl: float = 0.5) -> dict:
         raise ValueError(f"nu={nu!r}: must be finite and > 0")
     velocity, _, _, grad = _operators(config)
     omega = jnp.asarray(omega)
+    # U_inf has no gradient and cancels in the stencil limit (the mean is removed): it changes no limit
     u = velocity(omega)
-    if u_inf is not None:
-        u = u + jnp.asarray(u_inf, u.dtype).reshape((grid.ndim,) + (1,) * grid.ndim)
     limits = {}
     gmax = float(jnp.max(jnp.abs(grad(u))))
     limits["lagrangian"] = cfl / gmax if gmax > 0 else math.inf

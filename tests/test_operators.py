@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jvortex as jv
-from jvortex.operators import velocity_gradient_norm, wavenumbers
+from jvortex.operators import wavenumbers
 
 
 def test_wavenumbers():
@@ -60,18 +60,30 @@ def test_fd_gradient_fourth_order():
     assert np.log2(errs[0] / errs[1]) > 3.7, errs
 
 
-def test_fd_gradient_exact_for_cubics_in_interior():
+def test_fd_gradient_exact_for_cubics_up_to_the_edge():
+    """Cubic ghost extrapolation: cubics are differentiated exactly on every node, edges included."""
     g = jv.Grid((16, 16), -1.0, 1.0, "unbounded")
     x, y = g.mesh()
     f = x**3 - 2 * x * y**2 + y
     d = np.asarray(jv.make_gradient(g)(jnp.asarray(f)))
-    inner = (slice(2, -2), slice(2, -2))
-    np.testing.assert_allclose(d[0][inner], (3 * x**2 - 2 * y**2)[inner], atol=1e-12)
-    np.testing.assert_allclose(d[1][inner], (-4 * x * y + 1)[inner], atol=1e-12)
+    np.testing.assert_allclose(d[0], 3 * x**2 - 2 * y**2, atol=1e-11)
+    np.testing.assert_allclose(d[1], -4 * x * y + 1, atol=1e-11)
+
+
+def test_velocity_gradient_of_lamb_oseen_at_the_edge():
+    """The velocity does not vanish at an unbounded box's edge: max|grad u| must not be faked there."""
+    g = jv.Grid((128, 128), -1.5, 1.5, "unbounded")
+    x, y = g.mesh()
+    s = 0.04
+    w = np.exp(-(x**2 + y**2) / s) / (math.pi * s)
+    u = jv.make_velocity_solver(g)(jnp.asarray(w))
+    gmax = float(jnp.max(jnp.abs(jv.make_gradient(g)(u))))
+    exact = 1 / (2 * math.pi * s)  # |d u_y / dx| at the centre = omega_max / 2
+    assert abs(gmax - exact) / exact < 0.02
 
 
 def test_fd_gradient_mixed_periodic_axis():
-    """Mixed grids: the periodic axis wraps, the unbounded one is zero outside."""
+    """Mixed grids: the periodic axis wraps, the unbounded one extrapolates."""
     g = jv.Grid((32, 32), (0.0, -math.pi), (2 * math.pi, math.pi), ("periodic", "unbounded"))
     x, y = g.mesh()
     f = np.sin(x) * np.exp(-2 * y**2)
@@ -80,8 +92,12 @@ def test_fd_gradient_mixed_periodic_axis():
     # the periodic axis wraps: the fourth-order stencil on sin x has error exactly (1 - (8 sin h - sin 2h)/(6h))
     factor = (8 * np.sin(h) - np.sin(2 * h)) / (6 * h)
     np.testing.assert_allclose(d[0], factor * np.cos(x) * np.exp(-2 * y**2), atol=1e-13)
-    # the unbounded axis: the same stencil with zeros outside
-    p = np.pad(f, ((0, 0), (2, 2)))
+    # the unbounded axis: the same stencil with cubic-extrapolated ghosts
+    lo1 = 4 * f[:, 0] - 6 * f[:, 1] + 4 * f[:, 2] - f[:, 3]
+    lo2 = 4 * lo1 - 6 * f[:, 0] + 4 * f[:, 1] - f[:, 2]
+    hi1 = 4 * f[:, -1] - 6 * f[:, -2] + 4 * f[:, -3] - f[:, -4]
+    hi2 = 4 * hi1 - 6 * f[:, -1] + 4 * f[:, -2] - f[:, -3]
+    p = np.concatenate([lo2[:, None], lo1[:, None], f, hi1[:, None], hi2[:, None]], axis=1)
     ref = (8 * (p[:, 3:-1] - p[:, 1:-3]) - (p[:, 4:] - p[:, :-4])) / (12 * h)
     np.testing.assert_allclose(d[1], ref, atol=1e-13)
 
@@ -137,10 +153,3 @@ def test_mixed_diffusion():
     pad = np.pad(fy, ((0, 0), (1, 1)))
     ref_y = fy + 1e-4 / g.h**2 * (pad[:, 2:] - 2 * fy + pad[:, :-2])
     np.testing.assert_allclose(out, np.cos(2 * x) * np.exp(-4e-4) * ref_y, atol=1e-13)
-
-
-def test_velocity_gradient_norm():
-    a = np.zeros((2, 2, 4, 4))
-    a[1, 0, 2, 3] = -3.5
-    a[0, 1, 0, 0] = 2.0
-    assert float(velocity_gradient_norm(jnp.asarray(a))) == 3.5

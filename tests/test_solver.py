@@ -341,3 +341,25 @@ def test_float32_in_float32_out(rng):
     assert s32.t.dtype == jnp.float32
     assert s64.omega.dtype == jnp.float64
     np.testing.assert_allclose(s32.omega, s64.omega, atol=1e-5 * float(jnp.max(jnp.abs(s64.omega))))
+
+
+def test_free_stream_changes_no_time_step_limit():
+    """U_inf has no gradient and cancels in the stencil limit (review finding: it used to fake edge gradients)."""
+    import math
+
+    g = jv.Grid((64, 64), -1.5, 1.5, "unbounded")
+    x, y = g.mesh()
+    w = jnp.asarray(np.exp(-(x**2 + y**2) / 0.04) / (math.pi * 0.04))
+    c = jv.Config(g)
+    a = jv.dt_limits(c, w, 1e-3)
+    b = jv.dt_limits(c, w, 1e-3, u_inf=(1.0, 0.0))
+    for k in a:
+        assert a[k] == pytest.approx(b[k], rel=1e-12), k
+
+
+def test_step_rejects_u_inf_of_wrong_length():
+    g = jv.Grid((16, 16, 16))
+    c = jv.Config(g)
+    st = jv.init_state(c, jnp.zeros((3, 16, 16, 16)))
+    with pytest.raises(ValueError, match=r"u_inf.shape=\(2,\)"):
+        jv.make_step(c)(st, jv.make_params(0.01, 0.1))

@@ -133,6 +133,8 @@ def parse_overrides(items) -> dict:
 def steps_for(t_end: float, dt_max: float, n_saves: int = 10):
     """``(n_steps, save_every, dt)``: the fewest steps of at most ``dt_max`` that
     reach ``t_end`` exactly, rounded up to a multiple of ``n_saves`` saves."""
+    if not (t_end > 0 and math.isfinite(t_end)):
+        raise ValueError(f"t_end={t_end!r}: must be finite and > 0")
     if not (dt_max > 0 and math.isfinite(dt_max)):
         raise ValueError(f"dt_max={dt_max!r}: must be finite and > 0")
     n = max(1, math.ceil(t_end / dt_max - 1e-9))

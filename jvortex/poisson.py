@@ -46,13 +46,13 @@ __all__ = ["make_velocity_solver", "UNBOUNDED_ORDERS"]
 UNBOUNDED_ORDERS = {2: (2, 4, 6), 3: (2, 4)}
 
 
-def make_velocity_solver(grid: Grid, order: int = 6, sigma: float = 2.0):
+def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.0):
     """Return the pure closure ``velocity(omega) -> u`` for ``grid``.
 
     Args:
       grid: the grid; all axes periodic, or all unbounded.
       order: unbounded only, the order ``2m`` of the regularised kernel
-        (2-D: 2, 4, 6; 3-D: 2, 4; a 3-D request for 6 falls back to 4).
+        (2-D: 2, 4, 6; 3-D: 2, 4); ``None`` takes the highest.
       sigma: unbounded only, the smoothing radius in grid spacings, ``eps = sigma * h``.
 
     ``omega`` has shape ``grid.shape`` in 2-D and ``(3, *grid.shape)`` in 3-D;
@@ -61,8 +61,8 @@ def make_velocity_solver(grid: Grid, order: int = 6, sigma: float = 2.0):
     if grid.all_periodic:
         return _periodic(grid)
     if grid.all_unbounded:
-        if grid.ndim == 3 and order == 6:
-            order = 4
+        if order is None:
+            order = max(UNBOUNDED_ORDERS[grid.ndim])
         if order not in UNBOUNDED_ORDERS[grid.ndim]:
             raise ValueError(f"order={order!r}: allowed values in {grid.ndim}-D are {UNBOUNDED_ORDERS[grid.ndim]}")
         if not (sigma > 0 and math.isfinite(sigma)):

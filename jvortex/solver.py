@@ -38,7 +38,7 @@ from .diagnostics import make_diagnostics
 from .grid import Grid
 from .kernels import get_kernel
 from .operators import make_diffusion, make_gradient
-from .poisson import make_velocity_solver
+from .poisson import UNBOUNDED_ORDERS, make_velocity_solver
 from .remesh import METHODS, make_remesher, stencil_overflow
 from .transport import get_scheme, rk_transport
 
@@ -70,7 +70,8 @@ class Config:
         the common shift; :func:`stable_dt` respects it and the step flags any
         overflow.
       poisson_order, poisson_sigma: regularisation of the unbounded Green's
-        function (order and smoothing radius in grid spacings).
+        function: order (2-D: 2, 4, 6; 3-D: 2, 4; ``None``: the highest) and
+        smoothing radius in grid spacings.
     """
 
     grid: Grid
@@ -78,7 +79,7 @@ class Config:
     scheme: str = "rk2"
     remesh: str = "stencil"
     max_shift: int = 2
-    poisson_order: int = 6
+    poisson_order: int | None = None
     poisson_sigma: float = 2.0
 
     def __post_init__(self):
@@ -92,6 +93,16 @@ class Config:
             raise ValueError(f"max_shift={self.max_shift!r}: must be an integer >= 1")
         # builds (and so checks) the remesher for grid size vs kernel support
         make_remesher(self.grid, self.kernel, self.remesh, self.max_shift)
+        if not (self.grid.all_periodic or self.grid.all_unbounded):
+            raise ValueError(f"grid.boundary={self.grid.boundary!r}: mixed periodic/unbounded axes are not "
+                             "supported by the velocity solver yet; use all 'periodic' or all 'unbounded'")
+        if self.grid.all_unbounded:
+            allowed = UNBOUNDED_ORDERS[self.grid.ndim]
+            if self.poisson_order is not None and self.poisson_order not in allowed:
+                raise ValueError(f"poisson_order={self.poisson_order!r}: allowed values in {self.grid.ndim}-D are "
+                                 f"{allowed} (or None for the highest)")
+            if not (self.poisson_sigma > 0 and math.isfinite(self.poisson_sigma)):
+                raise ValueError(f"poisson_sigma={self.poisson_sigma!r}: must be a positive number of grid spacings")
 
     @property
     def ndim(self) -> int:

@@ -144,7 +144,13 @@ def test_dt_limits_rejects(kwargs, match):
         jv.dt_limits(jv.Config(G), np.sin(x) * np.sin(y), **args)
 
 
-def test_mixed_boundaries_rejected_by_the_step():
+def test_mixed_boundaries_rejected_by_the_config():
     g = jv.Grid((16, 16), 0.0, 1.0, ("periodic", "unbounded"))
     with pytest.raises(ValueError, match="boundary"):
-        jv.make_step(jv.Config(g))
+        jv.Config(g)
+
+
+def test_bad_poisson_sigma_named():
+    g = jv.Grid((16, 16), -1.0, 1.0, "unbounded")
+    with pytest.raises(ValueError, match="poisson_sigma=-1"):
+        jv.Config(g, poisson_sigma=-1.0)

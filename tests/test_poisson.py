@@ -159,10 +159,14 @@ def test_unbounded_3d_converges(order):
     assert np.log2(errs[0] / errs[1]) >= order - 1.0, errs
 
 
-def test_unbounded_3d_order_6_falls_back_to_4():
+def test_unbounded_3d_order_none_is_4_and_6_is_refused():
     g = jv.Grid((16, 16, 16), -2.0, 2.0, "unbounded")
     omega = jnp.asarray(curl_z_gaussian(g)[0])
-    np.testing.assert_array_equal(jv.make_velocity_solver(g, order=6)(omega), jv.make_velocity_solver(g, order=4)(omega))
+    np.testing.assert_array_equal(jv.make_velocity_solver(g)(omega), jv.make_velocity_solver(g, order=4)(omega))
+    with pytest.raises(ValueError, match="order=6"):
+        jv.make_velocity_solver(g, order=6)
+    with pytest.raises(ValueError, match="poisson_order=6"):
+        jv.Config(g, poisson_order=6)
 
 
 def test_mixed_boundaries_rejected():

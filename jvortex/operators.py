@@ -51,9 +51,11 @@ def _extrapolate_ghosts(f, axis):
     return jnp.concatenate([lo2, lo1, f, hi1, hi2], axis=axis)
 
 
-def _fd_derivative(f, axis, h):
-    """Fourth-order centred first derivative; cubic-extrapolated ghosts at the box edges."""
-    g = _extrapolate_ghosts(f, axis)
+def _fd_derivative(f, axis, h, periodic=False):
+    """Fourth-order centred first derivative: wrapped ghosts on a periodic axis,
+    cubic-extrapolated ghosts at the edges of an unbounded one."""
+    g = jnp.pad(f, [(2, 2) if a == axis else (0, 0) for a in range(f.ndim)], mode="wrap") if periodic \
+        else _extrapolate_ghosts(f, axis)
     n = f.shape[axis]
 
     def sl(k):
@@ -82,18 +84,7 @@ def make_gradient(grid: Grid):
 
     def grad_fd(f):
         lead = f.ndim - grid.ndim
-        parts = []
-        for a in range(grid.ndim):
-            if grid.periodic[a]:
-                fp = jnp.concatenate(
-                    [jnp.take(f, jnp.arange(-2, 0), axis=lead + a), f, jnp.take(f, jnp.arange(0, 2), axis=lead + a)],
-                    axis=lead + a,
-                )
-                n = grid.shape[a]
-                s = lambda k: jax.lax.slice_in_dim(fp, 2 + k, 2 + k + n, axis=lead + a)  # noqa: E731
-                parts.append((8 * (s(1) - s(-1)) - (s(2) - s(-2))) / (12 * grid.h))
-            else:
-                parts.append(_fd_derivative(f, lead + a, grid.h))
+        parts = [_fd_derivative(f, lead + a, grid.h, grid.periodic[a]) for a in range(grid.ndim)]
         return jnp.stack(parts, axis=-grid.ndim - 1)
 
     return grad_fd

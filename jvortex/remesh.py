@@ -248,7 +248,11 @@ def _stencil_interp(grid: Grid, kernel: Kernel, max_shift: int):
 
 # ----------------------------------------------------------------- scatter form
 def _scatter_indices(grid: Grid, kernel: Kernel, disp, dtype):
-    """Per axis: a list over kernel taps of (index, valid, weight) arrays."""
+    """Per axis, a list over kernel taps of ``(index, weight)`` arrays.
+
+    Indices that leave an unbounded axis are set to ``n`` (out of range), so
+    ``mode="drop"`` / ``mode="fill"`` discards them.
+    """
     s = _cells(grid, disp).astype(dtype)
     base = jnp.floor(s)
     frac = s - base
@@ -261,25 +265,17 @@ def _scatter_indices(grid: Grid, kernel: Kernel, disp, dtype):
         entries = []
         for j in taps:
             idx = node[a] + base[a] + j
-            w = kernel(frac[a] - j)
-            if grid.periodic[a]:
-                entries.append((jnp.mod(idx, n), None, w))
-            else:
-                valid = (idx >= 0) & (idx < n)
-                entries.append((jnp.where(valid, idx, n), valid, w))
+            idx = jnp.mod(idx, n) if grid.periodic[a] else jnp.where((idx >= 0) & (idx < n), idx, n)
+            entries.append((idx, kernel(frac[a] - j)))
         per_axis.append(entries)
     return per_axis
 
 
 def _combinations(per_axis):
-    combos = [((), None, 1.0)]
+    """Tensor product of the per-axis taps: a list of ``(index tuple, weight)``."""
+    combos = [((), 1.0)]
     for entries in per_axis:
-        new = []
-        for idx_t, valid_t, w_t in combos:
-            for idx, valid, w in entries:
-                v = valid if valid_t is None else (valid_t if valid is None else valid_t & valid)
-                new.append((idx_t + (idx,), v, w_t * w))
-        combos = new
+        combos = [(idx_t + (idx,), w_t * w) for idx_t, w_t in combos for idx, w in entries]
     return combos
 
 
@@ -289,7 +285,7 @@ def _scatter_remesh(grid: Grid, kernel: Kernel):
         combos = _combinations(_scatter_indices(grid, kernel, disp, q.dtype))
         # one scatter over all taps: (taps, ...) indices and values
         idx = tuple(jnp.stack([c[0][a] for c in combos]) for a in range(grid.ndim))
-        vals = jnp.stack([q * c[2] for c in combos], axis=len(lead))
+        vals = jnp.stack([q * c[1] for c in combos], axis=len(lead))
         out = jnp.zeros_like(q)
         return out.at[(Ellipsis,) + idx].add(vals, mode="drop")
 
@@ -299,7 +295,7 @@ def _scatter_remesh(grid: Grid, kernel: Kernel):
 def _gather_interp(grid: Grid, kernel: Kernel):
     def interpolate(f, disp):
         total = jnp.zeros_like(f)
-        for idx, valid, w in _combinations(_scatter_indices(grid, kernel, disp, f.dtype)):
+        for idx, w in _combinations(_scatter_indices(grid, kernel, disp, f.dtype)):
             vals = f.at[(Ellipsis,) + idx].get(mode="fill", fill_value=0)
             total = total + w * vals
         return total

@@ -271,6 +271,17 @@ def setup(p) -> Setup:
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    """Runs in float32, both solvers' default (also when ``jax_enable_x64`` is on: jax-cfd's CN-RK4 then
+    promotes its carry to complex128 and fails inside its scan)."""
+    was = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", False)
+    try:
+        return _validate(quick, outdir)
+    finally:
+        jax.config.update("jax_enable_x64", was)
+
+
+def _validate(quick, outdir):
     run = QUICK if quick else FULL
     n, ref_n, t_end = run["n"], run["ref_n"], run["t_end"]
     p = CASE.params()

@@ -14,12 +14,26 @@ A case is a :class:`Case` with
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 from typing import Any, Callable
 
-__all__ = ["Case", "Setup", "Check", "Validation", "parse_overrides", "steps_for"]
+import jax
+
+__all__ = ["Case", "Setup", "Check", "Validation", "parse_overrides", "steps_for", "x64"]
+
+
+@contextlib.contextmanager
+def x64(enabled: bool):
+    """Run a validation with ``jax_enable_x64`` set to ``enabled``, restoring it afterwards."""
+    was = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", enabled)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", was)
 
 
 @dataclasses.dataclass

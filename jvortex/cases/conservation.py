@@ -25,7 +25,7 @@ import numpy as np
 from .. import solver
 from ..grid import Grid
 from ..plotting import figure, save
-from .base import Case, Check, Setup, Validation
+from .base import Case, Check, Setup, Validation, x64
 
 CITATION = ("Conservation of circulation and linear impulse for the Euler/Navier-Stokes equations in free space "
             "(Saffman 1992, Vortex Dynamics, ch. 3); tolerances from the issue: 1e-10 and 1e-6 relative.")
@@ -56,46 +56,46 @@ def setup(p) -> Setup:
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
-    was = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
-        steps = 200 if quick else N_STEPS
-        checks, rows = [], []
-        fig, axes = figure(1, 2, figsize=(11, 4))
-        # circulation of a viscous vortex
-        p = CASE.params({"flow": "vortex", "steps": steps, "nu": 1e-3, "dt": 0.01})
-        s = setup(p)
-        _, traj = solver.simulate(s.config, s.state, s.params, s.n_steps, s.save_every, save_fields=False)
-        g0 = float(np.sum(np.asarray(s.state.omega)) * s.config.grid.cell_volume)
-        circ = np.asarray(traj.diagnostics["circulation"])
-        drift = float(np.max(np.abs(circ - g0)) / abs(g0))
-        checks.append(Check(f"circulation drift over {steps} steps (relative)", drift, 0.0,
-                            f"<= {TOL_CIRCULATION:g}", drift <= TOL_CIRCULATION))
-        rows.append({"quantity": "circulation", "steps": steps, "relative_drift": drift})
-        axes[0].semilogy(np.asarray(traj.t), np.maximum(np.abs(circ - g0) / abs(g0), 1e-17), "o-")
-        axes[0].axhline(TOL_CIRCULATION, color="r", ls="--")
-        axes[0].set(xlabel="t", ylabel="|Γ(t) - Γ(0)| / |Γ(0)|", title="circulation, Lamb-Oseen (float64)")
-        # impulse of an inviscid pair
-        p = CASE.params({"flow": "pair", "steps": steps, "nu": 1e-8, "dt": 0.001})
-        s = setup(p)
-        state, traj = solver.simulate(s.config, s.state, s.params, s.n_steps, s.save_every, save_fields=False)
-        X, Y = s.config.grid.mesh()
-        w0 = np.asarray(s.state.omega)
-        v = s.config.grid.cell_volume
-        i0 = np.array([np.sum(Y * w0), -np.sum(X * w0)]) * v
-        imp = np.asarray(traj.diagnostics["impulse"])
-        drift = float(np.max(np.linalg.norm(imp - i0, axis=1)) / np.linalg.norm(i0))
-        moved = float(np.sum(X * np.abs(np.asarray(state.omega))) / np.sum(np.abs(np.asarray(state.omega))))
-        checks.append(Check(f"linear impulse drift over {steps} steps (relative)", drift, 0.0,
-                            f"<= {TOL_IMPULSE:g}", drift <= TOL_IMPULSE))
-        rows.append({"quantity": "impulse", "steps": steps, "relative_drift": drift, "pair_travel": moved})
-        axes[1].semilogy(np.asarray(traj.t), np.maximum(np.linalg.norm(imp - i0, axis=1) / np.linalg.norm(i0), 1e-17),
-                         "o-")
-        axes[1].axhline(TOL_IMPULSE, color="r", ls="--")
-        axes[1].set(xlabel="t", ylabel="|I(t) - I(0)| / |I(0)|", title=f"impulse, vortex pair (travelled {moved:.2f})")
-        fig_path = save(fig, os.path.join(outdir, "conservation.png"))
-    finally:
-        jax.config.update("jax_enable_x64", was)
+    with x64(True):
+        return _validate(quick, outdir)
+
+
+def _validate(quick, outdir):
+    steps = 200 if quick else N_STEPS
+    checks, rows = [], []
+    fig, axes = figure(1, 2, figsize=(11, 4))
+    # circulation of a viscous vortex
+    p = CASE.params({"flow": "vortex", "steps": steps, "nu": 1e-3, "dt": 0.01})
+    s = setup(p)
+    _, traj = solver.simulate(s.config, s.state, s.params, s.n_steps, s.save_every, save_fields=False)
+    g0 = float(np.sum(np.asarray(s.state.omega)) * s.config.grid.cell_volume)
+    circ = np.asarray(traj.diagnostics["circulation"])
+    drift = float(np.max(np.abs(circ - g0)) / abs(g0))
+    checks.append(Check(f"circulation drift over {steps} steps (relative)", drift, 0.0,
+                        f"<= {TOL_CIRCULATION:g}", drift <= TOL_CIRCULATION))
+    rows.append({"quantity": "circulation", "steps": steps, "relative_drift": drift})
+    axes[0].semilogy(np.asarray(traj.t), np.maximum(np.abs(circ - g0) / abs(g0), 1e-17), "o-")
+    axes[0].axhline(TOL_CIRCULATION, color="r", ls="--")
+    axes[0].set(xlabel="t", ylabel="|Γ(t) - Γ(0)| / |Γ(0)|", title="circulation, Lamb-Oseen (float64)")
+    # impulse of an inviscid pair
+    p = CASE.params({"flow": "pair", "steps": steps, "nu": 1e-8, "dt": 0.001})
+    s = setup(p)
+    state, traj = solver.simulate(s.config, s.state, s.params, s.n_steps, s.save_every, save_fields=False)
+    X, Y = s.config.grid.mesh()
+    w0 = np.asarray(s.state.omega)
+    v = s.config.grid.cell_volume
+    i0 = np.array([np.sum(Y * w0), -np.sum(X * w0)]) * v
+    imp = np.asarray(traj.diagnostics["impulse"])
+    drift = float(np.max(np.linalg.norm(imp - i0, axis=1)) / np.linalg.norm(i0))
+    moved = float(np.sum(X * np.abs(np.asarray(state.omega))) / np.sum(np.abs(np.asarray(state.omega))))
+    checks.append(Check(f"linear impulse drift over {steps} steps (relative)", drift, 0.0,
+                        f"<= {TOL_IMPULSE:g}", drift <= TOL_IMPULSE))
+    rows.append({"quantity": "impulse", "steps": steps, "relative_drift": drift, "pair_travel": moved})
+    axes[1].semilogy(np.asarray(traj.t), np.maximum(np.linalg.norm(imp - i0, axis=1) / np.linalg.norm(i0), 1e-17),
+                     "o-")
+    axes[1].axhline(TOL_IMPULSE, color="r", ls="--")
+    axes[1].set(xlabel="t", ylabel="|I(t) - I(0)| / |I(0)|", title=f"impulse, vortex pair (travelled {moved:.2f})")
+    fig_path = save(fig, os.path.join(outdir, "conservation.png"))
     return Validation("conservation", CITATION, checks, fig_path, rows)
 
 

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import os
 
-import jax
 import numpy as np
 
 from .. import solver
 from ..plotting import figure, save
 from . import taylor_green
-from .base import Case, Check, Validation
+from .base import Case, Check, Validation, x64
 
 CITATION = taylor_green.CITATION + " Kernel orders: Monaghan (1985) for M4'; Cottet et al. (2014), ESAIM: M2AN 48, for Λ4,2 and Λ6,4."
 
@@ -46,12 +45,8 @@ def slope(sizes, errs):
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     """Runs in float64: in float32 the round-off floor (~3e-5 here) hides the Λ6,4 error at 64^2 and beyond."""
-    was = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", True)
-    try:
+    with x64(True):
         return _validate(quick, outdir)
-    finally:
-        jax.config.update("jax_enable_x64", was)
 
 
 def _validate(quick, outdir):

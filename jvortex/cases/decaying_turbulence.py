@@ -68,7 +68,7 @@ from .. import solver
 from ..grid import Grid
 from ..interop import filtered_vorticity, spectral_resample, to_jax_cfd_grid
 from ..plotting import figure, save, vorticity_image
-from .base import Case, Check, Setup, Validation, steps_for
+from .base import Case, Check, Setup, Validation, steps_for, x64
 
 CITATION = (
     "Reference: jax-cfd pseudo-spectral Navier-Stokes (Crank-Nicolson RK4, 2/3 dealiasing) at 2x resolution. "
@@ -273,12 +273,8 @@ def setup(p) -> Setup:
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     """Runs in float32, both solvers' default (also when ``jax_enable_x64`` is on: jax-cfd's CN-RK4 then
     promotes its carry to complex128 and fails inside its scan)."""
-    was = jax.config.jax_enable_x64
-    jax.config.update("jax_enable_x64", False)
-    try:
+    with x64(False):
         return _validate(quick, outdir)
-    finally:
-        jax.config.update("jax_enable_x64", was)
 
 
 def _validate(quick, outdir):

@@ -1,12 +1,16 @@
 """jvortex: a differentiable remeshed vortex particle method in JAX.
 
-The public API is re-exported here explicitly.
+The public API is re-exported here explicitly; shapes live in
+:mod:`jvortex.shapes` and level-set tools in :mod:`jvortex.levelset`.
 """
 
-from .diagnostics import DIAGNOSTICS, make_diagnostics
+from . import levelset, shapes
+from .bodies import Body, ConstantVelocity, Fixed, ImpulsiveStart, Oscillating, Rotating
+from .diagnostics import DIAGNOSTICS, force_coefficients, impulse_force, make_diagnostics, strouhal
 from .grid import Grid
 from .kernels import KERNELS, Kernel, get_kernel
-from .operators import make_diffusion, make_gradient
+from .operators import make_curl, make_diffusion, make_gradient
+from .penalization import make_penalization
 from .poisson import make_velocity_solver
 from .remesh import Remesher, make_remesher
 from .solver import (
@@ -14,6 +18,7 @@ from .solver import (
     Params,
     State,
     Trajectory,
+    check_bodies,
     dt_limits,
     init_state,
     make_params,
@@ -24,30 +29,44 @@ from .solver import (
 )
 from .transport import SCHEMES
 
-__version__ = "0.1.0"
+__version__ = "0.2.0.dev0"
 
 __all__ = [
+    "Body",
     "Config",
+    "ConstantVelocity",
     "DIAGNOSTICS",
+    "Fixed",
     "Grid",
+    "ImpulsiveStart",
     "KERNELS",
     "Kernel",
+    "Oscillating",
     "Params",
     "Remesher",
+    "Rotating",
     "SCHEMES",
     "State",
     "Trajectory",
+    "check_bodies",
     "dt_limits",
+    "force_coefficients",
     "get_kernel",
+    "impulse_force",
     "init_state",
+    "levelset",
+    "make_curl",
     "make_diagnostics",
     "make_diffusion",
     "make_gradient",
     "make_params",
+    "make_penalization",
     "make_remesher",
     "make_simulate",
     "make_step",
     "make_velocity_solver",
+    "shapes",
     "simulate",
     "stable_dt",
+    "strouhal",
 ]

@@ -27,6 +27,12 @@ default 2) against the scatter form. Rows::
      "interpolate_ns_per_particle", "max_abs_diff_vs_scatter" (remeshed field),
      "scatter_over_stencil" (remesh time ratio, stencil rows only)}
 
+``bodies`` -- a step with one body (fixed circle, oscillating circle, NACA
+0012) against the same step without, on the cylinder case's unbounded grid.
+Rows::
+
+    {"resolution", "grid", "bodies", "step_ms", "overhead" (with / without - 1, goal <= 0.25)}
+
 ``vs-jaxcfd`` -- error against wall time to the same final time on the
 decaying-turbulence case (:mod:`jvortex.cases.decaying_turbulence`): jvortex
 (each kernel, several schemes / Lagrangian CFL numbers) and jax-cfd's
@@ -283,8 +289,54 @@ def vs_jaxcfd(quick: bool = False) -> dict:
     }
 
 
+# ----------------------------------------------------------------- bodies
+def bodies_overhead(quick: bool = False) -> dict:
+    """Cost of penalization, level sets and forces: a step with bodies against the same step without."""
+    from .bodies import Body, Fixed, Oscillating
+    from .cases import cylinder
+    from .shapes import NACA, Circle
+
+    reps = _repeats(quick)
+    rows = []
+    for res in ((32,) if quick else (64, 128)):
+        p = dict(cylinder.DEFAULTS, resolution=res)
+        s = cylinder.setup(p)
+        cfg, grid = s.config, s.config.grid
+        rng = np.random.default_rng(0)
+        w = jnp.asarray(rng.normal(size=grid.shape), s.state.omega.dtype)
+        bare = solver.make_params(s.params.nu, s.params.dt, s.params.u_inf)
+        variants = {
+            "none": (),
+            "fixed circle": (Body(Circle(jnp.asarray(0.5)), Fixed(jnp.zeros(2))),),
+            "oscillating circle": (Body(Circle(jnp.asarray(0.5)),
+                                        Oscillating(jnp.zeros(2), jnp.array([0.0, 0.2]), jnp.asarray(0.2))),),
+            "fixed NACA 0012 (400-point polygon)": (Body(NACA.from_digits("0012", chord=1.0),
+                                                         Fixed(jnp.array([-0.5, 0.0]), 0.1)),),
+        }
+        step = jax.jit(solver.make_step(cfg))
+        fns, args = {}, {}
+        for name, bodies in variants.items():
+            prm = solver.make_params(bare.nu, bare.dt, bare.u_inf, bodies=bodies)
+            st = solver.init_state(cfg, w, bodies=bodies)
+            args[name] = (st, prm)
+            fns[name] = (lambda a=args[name]: step(*a))
+        t = _interleaved(fns, reps)
+        for name in variants:
+            rows.append({"resolution": res, "grid": list(grid.shape), "bodies": name, "step_ms": 1e3 * t[name],
+                         "overhead": t[name] / t["none"] - 1})
+    return {
+        "name": "bodies", "device": _device(), "repeats": reps, "rows": rows,
+        "notes": ("One jitted make_step on the cylinder case's unbounded grid (RK2, M4', stencil), with and "
+                  "without bodies, interleaved samples; 'overhead' = step with bodies / step without - 1 "
+                  "(goal <= 0.25). A body costs one extra velocity solve (the penalization needs u before the "
+                  "RK stages), its level set, the penalized velocity, a finite-difference curl and the force "
+                  "sums."),
+    }
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict]] = {
     "step-cost": step_cost,
     "remesh": remesh_cost,
     "vs-jaxcfd": vs_jaxcfd,
+    "bodies": bodies_overhead,
 }

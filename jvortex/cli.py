@@ -66,7 +66,7 @@ def _cmd_run(args):
     summary = {"case": case.name, "out": out, "png": png, "steps": int(state.step), "t": float(state.t),
                "wall_time_s": hist["wall_time"],
                "final": {k: (v[-1].tolist() if hasattr(v[-1], "tolist") else v[-1]) for k, v in hist.items()
-                         if k not in ("t", "wall_time")}}
+                         if k not in ("t", "wall_time", "series")}}
     print(json.dumps(summary, indent=2) if args.json else
           f"{case.name}: {summary['steps']} steps to t = {summary['t']:.4g} in {summary['wall_time_s']:.1f} s\n"
           f"wrote {out} and {png}")

@@ -21,7 +21,7 @@ from .grid import Grid
 from .operators import make_gradient
 from .poisson import make_velocity_solver
 
-__all__ = ["make_diagnostics", "DIAGNOSTICS"]
+__all__ = ["make_diagnostics", "DIAGNOSTICS", "impulse_force", "force_coefficients", "strouhal"]
 
 DIAGNOSTICS = ("circulation", "impulse", "enstrophy", "energy", "max_vorticity", "lagrangian_cfl")
 
@@ -66,3 +66,66 @@ def make_diagnostics(grid: Grid, velocity=None):
         }
 
     return diagnostics
+
+
+def impulse_force(t, impulse, dt=None):
+    r"""The total hydrodynamic force on the bodies from the vortical impulse.
+
+    For an unbounded flow at rest at infinity (in the frame of
+    :math:`U_\infty`), with the bodies' interiors counted as fluid (as
+    penalization does), the force on the bodies is
+    :math:`F = -\rho_f\, dI/dt + \rho_f\sum_i|S_i|\dot{\bar V}_i`
+    with :math:`I = \int x\times\omega\,dx` (Saffman 1992, §3.2; Koumoutsakos &
+    Leonard 1995, J. Fluid Mech. 296, eq. 2.12). This returns
+    :math:`-dI/dt` (per unit density) by second-order central differences
+    of the per-step impulse history (``Trajectory.history["impulse"]``, which
+    includes what the outflow removed), at the midpoints of ``t``, so it
+    equals the force of non-accelerating bodies.
+
+    Returns ``(t_mid, force)`` with ``force`` of shape ``(len(t) - 1, d)``.
+    """
+    import numpy as np
+
+    t = np.asarray(t, float)
+    impulse = np.asarray(impulse, float)
+    if t.ndim != 1 or impulse.shape[0] != t.shape[0] or t.shape[0] < 2:
+        raise ValueError(f"t.shape={t.shape}, impulse.shape={impulse.shape}: expected (n,) and (n, d) with n >= 2")
+    return 0.5 * (t[1:] + t[:-1]), -np.diff(impulse, axis=0) / np.diff(t)[:, None]
+
+
+def force_coefficients(force, u_ref, length, rho: float = 1.0):
+    r"""Dimensionless force :math:`C = F/(\tfrac12\rho U^2 L)` (2-D: per unit span).
+
+    With ``force`` ``(..., 2)`` and the stream along x, ``C[..., 0]`` is
+    :math:`C_D` and ``C[..., 1]`` is :math:`C_L`.
+    """
+    import numpy as np
+
+    if not (u_ref > 0 and length > 0 and rho > 0):
+        raise ValueError(f"u_ref={u_ref!r}, length={length!r}, rho={rho!r}: must all be > 0")
+    return np.asarray(force) / (0.5 * rho * u_ref**2 * length)
+
+
+def strouhal(t, lift, length, u_ref, t_min: float | None = None):
+    r"""Strouhal number :math:`St = f L / U` of the dominant frequency of a lift signal.
+
+    The frequency is the mean of the up-crossings' inverse spacing (zero
+    crossings of the signal minus its mean over ``t >= t_min``, located by
+    linear interpolation), which is accurate to a fraction of a percent over a
+    few periods, unlike an FFT peak on a short record. Returns ``nan`` when
+    there are fewer than two full periods.
+    """
+    import numpy as np
+
+    t = np.asarray(t, float)
+    y = np.asarray(lift, float)
+    if t_min is not None:
+        keep = t >= t_min
+        t, y = t[keep], y[keep]
+    y = y - y.mean()
+    up = np.nonzero((y[:-1] < 0) & (y[1:] >= 0))[0]
+    if len(up) < 3:
+        return float("nan")
+    tc = t[up] - y[up] * (t[up + 1] - t[up]) / (y[up + 1] - y[up])
+    period = (tc[-1] - tc[0]) / (len(tc) - 1)
+    return float(length / (period * u_ref))

@@ -6,6 +6,7 @@ Layout of a run file written by :class:`RunWriter`::
     /step                   (n_saves,)          step index of each save
     /omega                  (n_saves, *omega)   vorticity snapshots (chunked, gzip)
     /diagnostics/<name>     (n_saves, ...)      see jvortex.diagnostics.DIAGNOSTICS
+    /series/<name>          (n_steps, ...)      every step: t, force, torque (per body), impulse
     attrs: config (JSON of the case parameters and the grid), case, jvortex_version
 
 Every append is flushed, so a run that fails or is killed leaves a readable
@@ -39,6 +40,7 @@ class RunWriter:
             chunks=(1,) + tuple(omega_shape), compression="gzip", compression_opts=4,
         )
         self.f.create_group("diagnostics")
+        self.f.create_group("series")
         for k, v in attrs.items():
             self.f.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=str)
         self.f.flush()
@@ -60,6 +62,18 @@ class RunWriter:
             g[k][n0:n1] = v
         self.f.flush()
 
+    def append_series(self, series: dict):
+        """Append per-step series (``Trajectory.history``: leading axis = step) under ``/series``."""
+        g = self.f["series"]
+        for k, v in series.items():
+            v = np.asarray(v, "f8")
+            if k not in g:
+                g.create_dataset(k, (0,) + v.shape[1:], maxshape=(None,) + v.shape[1:], dtype="f8")
+            n0 = g[k].shape[0]
+            g[k].resize(n0 + v.shape[0], axis=0)
+            g[k][n0:] = v
+        self.f.flush()
+
     def close(self):
         if self.f:
             self.f.close()
@@ -73,10 +87,11 @@ class RunWriter:
 
 
 def load(path: str) -> dict:
-    """Read a run file into numpy arrays: ``{"t", "step", "omega", "diagnostics": {...}, "attrs": {...}}``."""
+    """Read a run file into numpy arrays: ``{"t", "step", "omega", "diagnostics": {...}, "series": {...}, "attrs": {...}}``."""
     with h5py.File(path, "r") as f:
         out = {k: f[k][...] for k in ("t", "step", "omega")}
         out["diagnostics"] = {k: f["diagnostics"][k][...] for k in f["diagnostics"]}
+        out["series"] = {k: f["series"][k][...] for k in f["series"]} if "series" in f else {}
         attrs = {}
         for k, v in f.attrs.items():
             try:

@@ -13,7 +13,7 @@ import numpy as np
 
 from .grid import Grid
 
-__all__ = ["wavenumbers", "make_gradient", "make_diffusion"]
+__all__ = ["wavenumbers", "make_gradient", "make_curl", "make_diffusion"]
 
 
 def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> list[np.ndarray]:
@@ -88,6 +88,28 @@ def make_gradient(grid: Grid):
         return jnp.stack(parts, axis=-grid.ndim - 1)
 
     return grad_fd
+
+
+def make_curl(grid: Grid):
+    r"""Return ``curl(v)`` by fourth-order centred finite differences on any grid.
+
+    2-D: :math:`\nabla\times v = \partial_x v_y - \partial_y v_x` for ``v`` of
+    shape ``(2, nx, ny)``; 3-D: the vector curl of ``(3, nx, ny, nz)``. Finite
+    differences (wrapped on periodic axes) rather than spectral derivatives even
+    on periodic grids: the fields curled here (penalization corrections) are
+    only :math:`C^1` across a body's edge, where a spectral derivative rings.
+    On a compactly supported field the sum of the result over the grid is zero
+    to round-off (the stencil telescopes), so a curl never adds circulation.
+    """
+    nd = grid.ndim
+    d = [lambda f, a=a: _fd_derivative(f, a, grid.h, grid.periodic[a]) for a in range(nd)]
+
+    def curl(v):
+        if nd == 2:
+            return d[0](v[1]) - d[1](v[0])
+        return jnp.stack([d[1](v[2]) - d[2](v[1]), d[2](v[0]) - d[0](v[2]), d[0](v[1]) - d[1](v[0])])
+
+    return curl
 
 
 def make_diffusion(grid: Grid):

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-__all__ = ["figure", "plot_vorticity", "save"]
+__all__ = ["figure", "plot_vorticity", "save", "body_outlines"]
 
 
 def figure(*args, **kwargs):
@@ -48,9 +48,29 @@ def vorticity_image(ax, grid, omega, title=None, vmax=None):
     return im
 
 
-def plot_vorticity(grid, omega, path, title=None):
-    """Write a PNG of the vorticity to ``path``."""
-    fig, ax = figure(figsize=(5.5, 4.5))
-    im = vorticity_image(ax, grid, omega, title)
+def body_outlines(ax, grid, bodies, t, color="k"):
+    """Draw the zero level set of each body at time ``t`` (2-D)."""
+    if grid.ndim != 2 or not bodies:
+        return
+    import jax.numpy as jnp
+
+    from .bodies import level_set
+
+    x = jnp.asarray(np.stack(grid.mesh(), axis=-1))
+    X, Y = grid.mesh()
+    for b in bodies:
+        phi = np.asarray(level_set(b, x, t))
+        ax.contour(X, Y, phi, levels=[0.0], colors=color, linewidths=1.0)
+
+
+def plot_vorticity(grid, omega, path, title=None, bodies=(), t=0.0, vmax=None, xlim=None, ylim=None):
+    """Write a PNG of the vorticity to ``path``, with the outlines of ``bodies`` at time ``t``."""
+    fig, ax = figure(figsize=(5.5, 4.5) if not bodies else (9, 4.5))
+    im = vorticity_image(ax, grid, omega, title, vmax=vmax)
+    body_outlines(ax, grid, bodies, t)
+    if xlim:
+        ax.set_xlim(*xlim)
+    if ylim:
+        ax.set_ylim(*ylim)
     fig.colorbar(im, ax=ax, label="vorticity" if grid.ndim == 2 else "|vorticity| (z mid-plane)")
     return save(fig, path)

@@ -80,7 +80,8 @@ def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", 
     """Run ``setup`` to its end; return ``(final_state, history)``.
 
     ``history`` is a dict of numpy arrays (``t`` and each diagnostic) over
-    the saves. ``writer`` (a :class:`~jvortex.io.RunWriter`) receives every
+    the saves, plus ``series``: the per-step ``Trajectory.history`` (forces,
+    torques, impulse) concatenated. ``writer`` (a :class:`~jvortex.io.RunWriter`) receives every
     chunk as soon as it is computed.
 
     Raises:
@@ -97,6 +98,7 @@ def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", 
     n_chunks = n_steps // every
     chunk = jax.jit(make_simulate(config, every, every, save_fields=True))
     history = {"t": []}
+    series = []
     bar = tqdm(total=n_steps, desc=desc, unit="step", disable=not progress, dynamic_ncols=True)
     t0 = time.perf_counter()
     try:
@@ -112,12 +114,15 @@ def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", 
             history["t"].append(np.asarray(traj.t))
             for k, v in diags.items():
                 history.setdefault(k, []).append(v)
+            series.append({k: np.asarray(v) for k, v in traj.history.items()})
             if writer is not None:
                 writer.append(traj.t, [int(state.step)], traj.omega, diags)
+                writer.append_series(series[-1])
             bar.update(every)
             bar.set_postfix(t=f"{float(state.t):.3g}", lcfl=f"{float(diags['lagrangian_cfl'][-1]):.2f}")
     finally:
         bar.close()
     history = {k: np.concatenate(v) for k, v in history.items()}
+    history["series"] = {k: np.concatenate([s[k] for s in series]) for k in series[0]} if series else {}
     history["wall_time"] = time.perf_counter() - t0
     return state, history

@@ -2,6 +2,9 @@ r"""The remeshed vortex particle step and its ``lax.scan`` drivers.
 
 One step of :math:`\Delta t` (2-D and 3-D alike):
 
+0. with bodies: implicit Brinkman penalization at the bodies' poses at
+   :math:`t^n`, :math:`\omega \leftarrow \omega + \nabla\times(u_\lambda - u)`,
+   which also gives each body's force and torque (:mod:`jvortex.penalization`);
 1. half a step of viscous diffusion on the grid, :math:`\omega \leftarrow e^{\nu\Delta t\Delta/2}\omega`;
 2. particles are born on every node with the node's vorticity;
 3. they are transported (and, in 3-D, stretched) by an explicit Runge-Kutta
@@ -9,7 +12,9 @@ One step of :math:`\Delta t` (2-D and 3-D alike):
    grid, :math:`u = U_\infty + \nabla\times(-\Delta)^{-1}\omega`
    (:mod:`jvortex.transport`, :mod:`jvortex.poisson`);
 4. they are remeshed onto the grid with a high-order kernel (:mod:`jvortex.remesh`);
-5. the second half step of diffusion.
+5. the second half step of diffusion;
+6. with an outflow band: damping of the vorticity that leaves the box
+   (:mod:`jvortex.outflow`), its impulse kept in ``State.impulse_sink``.
 
 The static, hashable :class:`Config` fixes shapes and code paths; the
 :class:`Params` pytree holds everything one may differentiate; :class:`State`
@@ -38,6 +43,8 @@ from .diagnostics import make_diagnostics
 from .grid import Grid
 from .kernels import get_kernel
 from .operators import make_diffusion, make_gradient
+from .outflow import damping_mask
+from .penalization import make_penalization
 from .poisson import UNBOUNDED_ORDERS, make_velocity_solver
 from .remesh import METHODS, make_remesher, stencil_overflow
 from .transport import get_scheme, rk_transport
@@ -49,6 +56,8 @@ __all__ = [
     "Trajectory",
     "make_params",
     "init_state",
+    "check_bodies",
+    "enforce_bodies",
     "make_step",
     "make_simulate",
     "simulate",
@@ -59,7 +68,7 @@ __all__ = [
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Static configuration: everything that fixes shapes and code paths.
+    r"""Static configuration: everything that fixes shapes and code paths.
 
     Attributes:
       grid: the :class:`~jvortex.grid.Grid`.
@@ -72,6 +81,19 @@ class Config:
       poisson_order, poisson_sigma: regularisation of the unbounded Green's
         function: order (2-D: 2, 4, 6; 3-D: 2, 4; ``None``: the highest) and
         smoothing radius in grid spacings.
+      smoothing: half-width :math:`\varepsilon/h` of the bodies' smoothed
+        Heaviside :math:`\chi = H_\varepsilon(\phi)`, in grid spacings (>= 1).
+      mask_shift: the mask is :math:`\chi = H_\varepsilon(\phi - s\varepsilon)`; the
+        default ``s = 1`` puts its support inside the body (:math:`\phi > 0`),
+        so that with :math:`\lambda\Delta t \gg 1` no-slip holds at the true
+        surface and not :math:`\varepsilon` outside it (``s = 0``: the centred
+        mask, whose body is effectively :math:`\approx\varepsilon` thicker; see
+        the README's cylinder study).
+      penalization_iterations: penalization updates per step (each one solves
+        the velocity again); one is the standard scheme, more drive the slip
+        inside the bodies geometrically to zero within the step.
+      damping_width: outflow band in cells along every unbounded edge where
+        vorticity is damped (:mod:`jvortex.outflow`); 0 for none.
     """
 
     grid: Grid
@@ -81,6 +103,10 @@ class Config:
     max_shift: int = 2
     poisson_order: int | None = None
     poisson_sigma: float = 2.0
+    smoothing: float = 1.5
+    mask_shift: float = 1.0
+    penalization_iterations: int = 1
+    damping_width: int = 0
 
     def __post_init__(self):
         if not isinstance(self.grid, Grid):
@@ -103,6 +129,14 @@ class Config:
                                  f"{allowed} (or None for the highest)")
             if not (self.poisson_sigma > 0 and math.isfinite(self.poisson_sigma)):
                 raise ValueError(f"poisson_sigma={self.poisson_sigma!r}: must be a positive number of grid spacings")
+        if not (math.isfinite(self.smoothing) and self.smoothing >= 1.0):
+            raise ValueError(f"smoothing={self.smoothing!r}: the smoothing half-width is in grid spacings and must be "
+                             ">= 1 (a width below the grid spacing does not resolve the body's edge)")
+        if not (math.isfinite(self.mask_shift) and 0.0 <= self.mask_shift <= 1.0):
+            raise ValueError(f"mask_shift={self.mask_shift!r}: must be in [0, 1] (in units of the smoothing width)")
+        if int(self.penalization_iterations) != self.penalization_iterations or self.penalization_iterations < 1:
+            raise ValueError(f"penalization_iterations={self.penalization_iterations!r}: must be an integer >= 1")
+        damping_mask(self.grid, self.damping_width)  # checks the width
 
     @property
     def ndim(self) -> int:
@@ -121,50 +155,83 @@ def _pytree(cls):
 @_pytree
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """Differentiable parameters (a pytree of arrays).
+    r"""Differentiable parameters (a pytree of arrays).
 
     Attributes:
       nu: kinematic viscosity (> 0).
       dt: time step (> 0).
       u_inf: free-stream velocity, shape ``(ndim,)``.
+      lam: penalization parameter :math:`\lambda` (> 0; ``None`` without bodies).
+      bodies: a tuple of :class:`~jvortex.bodies.Body` (shapes and motions
+        are pytrees: their parameters are differentiable leaves).
     """
 
     nu: Any
     dt: Any
     u_inf: Any
+    lam: Any = None
+    bodies: tuple = ()
 
 
 @_pytree
 @dataclasses.dataclass(frozen=True)
 class State:
-    """The evolving state: grid vorticity, time, step count, stencil-overflow flag."""
+    """The evolving state.
+
+    Attributes:
+      omega: grid vorticity.
+      t, step: time and step count.
+      overflow: whether a stencil remesh ever overflowed ``max_shift``.
+      forces, torques: each body's hydrodynamic force ``(n_bodies, d)`` and
+        torque (2-D: ``(n_bodies,)``) from the last step's penalization, at the
+        time ``t - dt`` (:mod:`jvortex.penalization`).
+      impulse_sink: the impulse removed by outflow damping so far, ``(d,)``.
+    """
 
     omega: Any
     t: Any
     step: Any
     overflow: Any
+    forces: Any
+    torques: Any
+    impulse_sink: Any
 
 
 @_pytree
 @dataclasses.dataclass(frozen=True)
 class Trajectory:
-    """What :func:`simulate` saves every ``save_every`` steps (leading axis: save index)."""
+    """What :func:`simulate` saves.
+
+    ``t``, ``omega`` and ``diagnostics`` every ``save_every`` steps (leading
+    axis: save index); ``history`` every step (leading axis: step): ``t``
+    (after the step), ``force`` and ``torque`` per body (at ``t - dt``, see
+    :class:`State`) and ``impulse``, the vortical impulse including what the
+    outflow removed (:func:`jvortex.diagnostics.impulse_force`).
+    """
 
     t: Any
     omega: Any
     diagnostics: Any
+    history: Any = None
 
 
 def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
-def make_params(nu, dt, u_inf=None, *, ndim: int = 2, dtype=None) -> Params:
-    """Build :class:`Params`, checking concrete values.
+DEFAULT_LAMBDA = 1e8
+
+
+def make_params(nu, dt, u_inf=None, *, ndim: int = 2, dtype=None, bodies=(), lam=None) -> Params:
+    r"""Build :class:`Params`, checking concrete values.
+
+    ``lam`` defaults to :data:`DEFAULT_LAMBDA` (``1e8``) when there are
+    bodies: with the implicit update any :math:`\lambda\Delta t \gg 1` makes
+    the velocity rigid inside the body.
 
     Raises:
-      ValueError: for non-positive or non-finite ``nu`` or ``dt``, or a
-        ``u_inf`` of the wrong length.
+      ValueError: for non-positive or non-finite ``nu``, ``dt`` or ``lam``, a
+        ``u_inf`` of the wrong length, or ``bodies`` that are not bodies.
     """
     dtype = dtype or jnp.result_type(float)
     for name, v in (("nu", nu), ("dt", dt)):
@@ -179,15 +246,63 @@ def make_params(nu, dt, u_inf=None, *, ndim: int = 2, dtype=None) -> Params:
         raise ValueError(f"u_inf={u_inf!r}: expected shape ({ndim},)")
     if _is_concrete(u_inf) and not bool(jnp.all(jnp.isfinite(u_inf))):
         raise ValueError(f"u_inf={u_inf!r}: must be finite")
-    return Params(jnp.asarray(nu, dtype), jnp.asarray(dt, dtype), u_inf)
+    from .bodies import Body
+
+    bodies = tuple(bodies)
+    for i, b in enumerate(bodies):
+        if not isinstance(b, Body):
+            raise ValueError(f"bodies[{i}]={b!r}: expected a jvortex.Body")
+    if bodies and lam is None:
+        lam = DEFAULT_LAMBDA
+    if lam is not None:
+        if _is_concrete(lam):
+            arr = np.asarray(lam)
+            if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+                raise ValueError(f"lam={lam!r}: the penalization parameter must be finite and > 0")
+        lam = jnp.asarray(lam, dtype)
+    return Params(jnp.asarray(nu, dtype), jnp.asarray(dt, dtype), u_inf, lam, bodies)
 
 
-def init_state(config: Config, omega, t: float = 0.0) -> State:
+MIN_POINTS_ACROSS = 8
+
+
+def check_bodies(config: Config, bodies, t: float = 0.0):
+    """Check concrete bodies against the grid at time ``t``.
+
+    Raises:
+      ValueError: for a body that reaches the edge of the box (its smoothed
+        mask must vanish on the boundary nodes), or one thinner than
+        :data:`MIN_POINTS_ACROSS` grid points (twice its largest inscribed
+        radius, ``2 max phi``, divided by ``h``).
+    """
+    from .bodies import level_set
+
+    grid = config.grid
+    x = np.stack(grid.mesh(), axis=-1)
+    eps = config.smoothing * grid.h
+    for i, b in enumerate(bodies):
+        phi = np.asarray(level_set(b, jnp.asarray(x), t))
+        edge = np.concatenate([np.moveaxis(phi, a, 0)[[0, -1]].ravel() for a in range(grid.ndim)])
+        if np.any(edge > -eps):
+            raise ValueError(f"bodies[{i}]: the body reaches the edge of the box (its level set is "
+                             f"{edge.max():.3g} > -{eps:.3g} = -smoothing*h on the boundary); move it inside or "
+                             "enlarge the grid")
+        across = 2 * float(phi.max()) / grid.h
+        if across < MIN_POINTS_ACROSS:
+            raise ValueError(f"bodies[{i}]: only {across:.3g} grid points across the body (twice its inscribed "
+                             f"radius over h = {grid.h:.3g}); at least {MIN_POINTS_ACROSS} are needed to resolve it")
+
+
+def init_state(config: Config, omega, t: float = 0.0, bodies=()) -> State:
     """Initial :class:`State` from a grid vorticity field.
+
+    ``bodies`` (those of the :class:`Params` the state will be stepped with)
+    size the force arrays and are checked against the grid
+    (:func:`check_bodies`).
 
     Raises:
       ValueError: if ``omega`` has the wrong shape, a non-float dtype, or
-        non-finite values.
+        non-finite values, or a body does not fit the grid.
     """
     if not hasattr(omega, "shape") or not hasattr(omega, "dtype"):
         omega = np.asarray(omega)
@@ -198,7 +313,13 @@ def init_state(config: Config, omega, t: float = 0.0) -> State:
     omega = jnp.asarray(omega)
     if _is_concrete(omega) and not bool(jnp.all(jnp.isfinite(omega))):
         raise ValueError("omega: contains non-finite values (NaN or inf)")
-    return State(omega, jnp.asarray(t, omega.dtype), jnp.asarray(0, jnp.int32), jnp.asarray(False))
+    bodies = tuple(bodies)
+    if all(_is_concrete(leaf) for leaf in jax.tree_util.tree_leaves(bodies)):
+        check_bodies(config, bodies, t)
+    n, nd = len(bodies), config.ndim
+    return State(omega, jnp.asarray(t, omega.dtype), jnp.asarray(0, jnp.int32), jnp.asarray(False),
+                 jnp.zeros((n, nd), omega.dtype), jnp.zeros((n,) if nd == 2 else (n, 3), omega.dtype),
+                 jnp.zeros(nd if nd == 2 else 3, omega.dtype))
 
 
 @functools.lru_cache(maxsize=64)
@@ -209,12 +330,25 @@ def _operators(config: Config):
     return velocity, remesher, make_diffusion(grid), make_gradient(grid)
 
 
+def _impulse(grid, omega, x):
+    """The linear impulse of ``omega`` (see :mod:`jvortex.diagnostics`)."""
+    vol = grid.cell_volume
+    if grid.ndim == 2:
+        return jnp.stack([jnp.sum(x[1] * omega), -jnp.sum(x[0] * omega)]) * vol
+    cross = jnp.stack([x[1] * omega[2] - x[2] * omega[1], x[2] * omega[0] - x[0] * omega[2],
+                       x[0] * omega[1] - x[1] * omega[0]])
+    return 0.5 * jnp.sum(cross, axis=(1, 2, 3)) * vol
+
+
 def make_step(config: Config):
     """Return the pure ``step(state, params) -> state`` for ``config``."""
     grid = config.grid
     velocity, rm, diffuse, grad = _operators(config)
     nd = grid.ndim
     stencil = config.remesh == "stencil"
+    penalize = make_penalization(grid, config.smoothing, config.mask_shift)
+    mask = damping_mask(grid, config.damping_width)
+    mesh = grid.mesh()
 
     def field_rates(omega, u_inf):
         u = velocity(omega)
@@ -229,7 +363,19 @@ def make_step(config: Config):
             raise ValueError(f"params.u_inf.shape={jnp.shape(params.u_inf)!r}: expected ({nd},) for this grid")
         dt = params.dt.astype(state.omega.dtype)
         half_nu_dt = params.nu.astype(state.omega.dtype) * dt / 2
-        omega = diffuse(state.omega, half_nu_dt)
+        omega = state.omega
+        bodies = tuple(params.bodies)
+        if jnp.shape(state.forces)[0] != len(bodies):
+            raise ValueError(f"state.forces has {jnp.shape(state.forces)[0]} bodies but params.bodies has "
+                             f"{len(bodies)}: build the state with init_state(config, omega, bodies=params.bodies)")
+        forces, torques = state.forces, state.torques
+        if bodies:
+            for k in range(config.penalization_iterations):
+                u0 = velocity(omega) + params.u_inf.astype(omega.dtype).reshape((nd,) + (1,) * nd)
+                d_omega, f, m = penalize(u0, bodies, state.t, params.lam, dt, inertia=k == 0)
+                forces, torques = (f, m) if k == 0 else (forces + f, torques + m)
+                omega = omega + d_omega
+        omega = diffuse(omega, half_nu_dt)
         first = field_rates(omega, params.u_inf)
         flags = []  # stencil overflow of every remeshed stage (collected while tracing)
 
@@ -246,11 +392,42 @@ def make_step(config: Config):
             for flag in flags + [stencil_overflow(grid, disp, config.max_shift)]:
                 overflow = overflow | flag
         omega = diffuse(rm.remesh(q, disp), half_nu_dt)
+        sink = state.impulse_sink
+        if mask is not None:
+            x = [jnp.asarray(m, omega.dtype) for m in mesh]
+            damped = omega * jnp.asarray(mask, omega.dtype)
+            sink = sink + _impulse(grid, omega - damped, x)
+            omega = damped
         # non-finite positions would be dropped silently by index-based remeshing: propagate them
         omega = jnp.where(jnp.isfinite(jnp.sum(disp)), omega, jnp.nan)
-        return State(omega, state.t + dt, state.step + 1, overflow)
+        return State(omega, state.t + dt, state.step + 1, overflow, forces, torques, sink)
 
     return step
+
+
+def enforce_bodies(config: Config, state: State, params: Params, iterations: int = 30) -> State:
+    r"""Make the flow rigid inside the bodies at ``state.t`` without advancing time.
+
+    Repeats the penalization update
+    :math:`\omega \leftarrow \omega + \nabla\times(u_\lambda - u)` with
+    :math:`\lambda\Delta t\to\infty` ``iterations`` times. One update leaves a
+    slip of about half the removed one (only the solenoidal part of
+    :math:`u_\lambda - u` changes the velocity), so the slip falls
+    geometrically. This is the vortex sheet that an impulsive start creates at
+    :math:`t = 0^+`: starting from it, the first steps do not spend their force on
+    the start's added-mass impulse. The force arrays are left at zero.
+    """
+    velocity = _operators(config)[0]
+    penalize = make_penalization(config.grid, config.smoothing, config.mask_shift)
+    nd = config.ndim
+    omega = state.omega
+    big = jnp.asarray(1e12, omega.dtype)
+    one = jnp.asarray(1.0, omega.dtype)
+    for _ in range(int(iterations)):
+        u = velocity(omega) + params.u_inf.astype(omega.dtype).reshape((nd,) + (1,) * nd)
+        d_omega, _, _ = penalize(u, tuple(params.bodies), state.t, big, one)
+        omega = omega + d_omega
+    return dataclasses.replace(state, omega=omega)
 
 
 def make_simulate(config: Config, n_steps: int, save_every: int | None = None, *, save_fields: bool = True,
@@ -273,24 +450,30 @@ def make_simulate(config: Config, n_steps: int, save_every: int | None = None, *
     velocity = _operators(config)[0]
     diagnostics = make_diagnostics(config.grid, velocity)
 
+    mesh = config.grid.mesh()
+
     def segment(state, params):
         def body(s, _):
-            return step(s, params), None
+            s = step(s, params)
+            x = [jnp.asarray(m, s.omega.dtype) for m in mesh]
+            record = {"t": s.t, "force": s.forces, "torque": s.torques,
+                      "impulse": _impulse(config.grid, s.omega, x) + s.impulse_sink}
+            return s, record
 
-        state, _ = jax.lax.scan(body, state, None, length=save_every)
-        return state
+        return jax.lax.scan(body, state, None, length=save_every)
 
     if checkpoint:
         segment = jax.checkpoint(segment)
 
     def run(state: State, params: Params):
         def outer(s, _):
-            s = segment(s, params)
+            s, record = segment(s, params)
             d = diagnostics(s.omega, params.dt)
-            return s, (s.t, s.omega if save_fields else None, d)
+            return s, (s.t, s.omega if save_fields else None, d, record)
 
-        state, (t, om, d) = jax.lax.scan(outer, state, None, length=n_steps // save_every)
-        return state, Trajectory(t, om, d)
+        state, (t, om, d, hist) = jax.lax.scan(outer, state, None, length=n_steps // save_every)
+        hist = jax.tree_util.tree_map(lambda a: a.reshape((a.shape[0] * a.shape[1],) + a.shape[2:]), hist)
+        return state, Trajectory(t, om, d, hist)
 
     return run
 

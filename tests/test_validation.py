@@ -16,7 +16,7 @@ def _check(name, tmp_path):
     assert (tmp_path / f"{name}.png").exists()
 
 
-@pytest.mark.parametrize("name", ["taylor-green", "lamb-oseen", "conservation"])
+@pytest.mark.parametrize("name", ["taylor-green", "lamb-oseen", "conservation", "ellipse-perimeter"])
 def test_quick_validation(name, tmp_path):
     _check(name, tmp_path)
 

@@ -18,6 +18,11 @@ _MODULES = {
     "convergence": "convergence",
     "transport": "transport",
     "conservation": "conservation",
+    "ellipse-perimeter": "ellipse_perimeter",
+    "cylinder-impulsive": "cylinder_impulsive",
+    "cylinder-steady": "cylinder_steady",
+    "cylinder-wake": "cylinder_wake",
+    "oscillating-cylinder": "oscillating_cylinder",
 }
 
 __all__ = ["Case", "Check", "Setup", "Validation", "get_case", "names"]

@@ -1,0 +1,100 @@
+r"""The circular cylinder in a free stream: the setup the cylinder cases share.
+
+Units: diameter :math:`D = 1`, free stream :math:`U = 1` along x, so
+:math:`\nu = 1/Re` and the time :math:`T = tU/R = 2t`. The cylinder is held
+fixed at the origin of an unbounded grid and the free stream switches on at
+:math:`t = 0` (in its own frame, the impulsively started cylinder). The box is
+``[x0, x1] x [y0, y1]`` diameters with ``resolution`` grid points per
+diameter; an outflow band of ``damping`` cells damps the wake that leaves it.
+
+The time step is :math:`\Delta t = c\,h/U` (``cfl`` = c), bounded by the
+explicit-diffusion and stencil limits (:func:`jvortex.solver.dt_limits`).
+Near the wall the vorticity is about :math:`U/\varepsilon`, so c = 0.5 gives
+a Lagrangian CFL number of about 0.3.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import solver
+from ..bodies import Body, Fixed, Oscillating
+from ..diagnostics import force_coefficients, impulse_force
+from ..grid import Grid
+from ..shapes import Circle
+from .base import Setup, steps_for
+
+DEFAULTS = {
+    "re": 550.0,
+    "resolution": 64,
+    "x0": -1.5,
+    "x1": 4.5,
+    "y0": -1.5,
+    "y1": 1.5,
+    "t_end": 3.0,
+    "cfl": 0.5,
+    "damping": 0,
+    "smoothing": 1.5,
+    "mask_shift": 1.0,
+    "iterations": 1,
+    "lam": 1e8,
+    "kernel": "m4p",
+    "scheme": "rk2",
+    "max_shift": 2,
+    "n_saves": 10,
+}
+
+
+def make_grid(p) -> Grid:
+    h = 1.0 / p["resolution"]
+    nx = int(round((p["x1"] - p["x0"]) / h))
+    ny = int(round((p["y1"] - p["y0"]) / h))
+    return Grid((nx, ny), (p["x0"], p["y0"]), (p["x0"] + nx * h, p["y0"] + ny * h), "unbounded")
+
+
+def motion(p):
+    """The body's motion: fixed unless the case sets an oscillation amplitude."""
+    amp = p.get("amplitude", 0.0)
+    if amp:
+        direction = np.array([1.0, 0.0]) if p.get("direction", "inline") == "inline" else np.array([0.0, 1.0])
+        return Oscillating(jnp.zeros(2), jnp.asarray(amp * direction), jnp.asarray(p["frequency"]))
+    return Fixed(jnp.zeros(2))
+
+
+def setup(p, u_inf=(1.0, 0.0)) -> Setup:
+    grid = make_grid(p)
+    config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], max_shift=p["max_shift"],
+                           smoothing=p["smoothing"], mask_shift=p["mask_shift"],
+                           penalization_iterations=p["iterations"], damping_width=p["damping"])
+    nu = 1.0 / p["re"]
+    body = Body(Circle(jnp.asarray(0.5)), motion(p))
+    u_ref = max(float(np.hypot(*u_inf)), 2 * math.pi * p.get("amplitude", 0.0) * p.get("frequency", 0.0))
+    dt_max = p["cfl"] * grid.h / u_ref
+    dt_max = min(dt_max, 0.9 * grid.h**2 / (2 * nu), 0.9 * (p["max_shift"] - 0.5) * grid.h / u_ref)
+    n_steps, save_every, dt = steps_for(p["t_end"], dt_max, n_saves=p["n_saves"])
+    params = solver.make_params(nu, dt, jnp.asarray(u_inf), bodies=(body,), lam=p["lam"])
+    omega = np.zeros(grid.shape)
+    if p.get("kick", 0.0):  # a small vortex behind the body breaks the symmetry so shedding starts early
+        X, Y = grid.mesh()
+        core = 0.25
+        omega += p["kick"] / (np.pi * core**2) * np.exp(-((X - 1.25) ** 2 + (Y - 0.5) ** 2) / core**2)
+    omega = jnp.asarray(omega, jnp.result_type(float))
+    state = solver.init_state(config, omega, bodies=params.bodies)
+    if p.get("start_sheet", True):
+        state = solver.enforce_bodies(config, state, params)
+    return Setup(config, state, params, n_steps, save_every, {"nu": nu})
+
+
+def drag_history(series, dt, u_ref=1.0, diameter=1.0):
+    """``(T, C_pen, T_mid, C_imp)``: force coefficients by momentum exchange (at each step's
+    start, ``t - dt``) and by the vortical impulse (at step midpoints), against :math:`T = tU/R`."""
+    t = np.asarray(series["t"])
+    c_pen = force_coefficients(np.asarray(series["force"])[:, 0, 0], u_ref, diameter)
+    t_mid, f_imp = impulse_force(np.concatenate([[t[0] - dt], t]),
+                                 np.concatenate([np.zeros((1, 2)), np.asarray(series["impulse"])]))
+    c_imp = force_coefficients(f_imp[:, 0], u_ref, diameter)
+    R = diameter / 2
+    return (t - dt) * u_ref / R, c_pen, t_mid * u_ref / R, c_imp

@@ -1,0 +1,112 @@
+r"""Steady flow past a circular cylinder at Re = 40: drag and recirculation length.
+
+The cylinder starts impulsively and the flow settles to the steady,
+symmetric wake with two attached eddies. Measured at the end of the run:
+the drag coefficient (momentum exchange, averaged over the last
+``average`` time units) and the recirculation length :math:`L/D`, from the
+rear of the cylinder to where the centreline velocity :math:`u_x(x, 0)`
+turns positive again.
+
+References (ranges of published values): Tritton (1959) experiments; Dennis
+& Chang (1970); Fornberg (1980); Linnick & Fasel (2005, J. Comput. Phys.
+206, 157-188: C_D 1.54, L/D 2.28); Taira & Colonius (2007, J. Comput.
+Phys. 225, 2118-2137: C_D 1.54, L/D 2.30). The tolerances are the issue's
+bands, C_D 1.50-1.60 and L/D 2.10-2.35.
+"""
+
+from __future__ import annotations
+
+import os
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..plotting import figure, plot_vorticity, save
+from ..runner import run_setup
+from ..solver import _operators
+from . import cylinder
+from .base import Case, Check, Validation
+
+CITATION = (
+    "Linnick & Fasel (2005), J. Comput. Phys. 206, 157-188; Taira & Colonius (2007), J. Comput. Phys. 225, "
+    "2118-2137; Dennis & Chang (1970), J. Fluid Mech. 42, 471-489; Tritton (1959), J. Fluid Mech. 6, 547-567."
+)
+CD_RANGE = (1.50, 1.60)
+LD_RANGE = (2.10, 2.35)
+PUBLISHED = [("Dennis & Chang 1970", 1.522, 2.345), ("Fornberg 1980", 1.498, 2.24),
+             ("Linnick & Fasel 2005", 1.54, 2.28), ("Taira & Colonius 2007", 1.54, 2.30)]
+FULL = {"resolution": 48}
+QUICK = {"resolution": 24, "t_end": 20.0, "x1": 6.0}
+
+DEFAULTS = dict(cylinder.DEFAULTS, re=40.0, resolution=32, x0=-3.0, x1=9.0, y0=-3.0, y1=3.0, t_end=60.0,
+                damping=16, average=5.0, n_saves=20)
+
+
+def recirculation_length(config, omega, u_inf=(1.0, 0.0)):
+    """``L/D``: from the rear of the cylinder (x = 0.5) to the first node behind it where
+    ``u_x(x, 0)`` is positive again (linear interpolation between nodes)."""
+    grid = config.grid
+    u = np.asarray(_operators(config)[0](jnp.asarray(omega)))[0] + u_inf[0]
+    x = grid.axes()[0]
+    y = grid.axes()[1]
+    j = int(np.argmin(np.abs(y)))
+    ux = 0.5 * (u[:, j] + u[:, j - 1]) if abs(y[j]) > 1e-12 else u[:, j]
+    behind = np.nonzero(x > 0.5)[0]
+    neg = behind[ux[behind] < 0]
+    if len(neg) == 0:
+        return 0.0
+    i = neg[-1] if np.all(np.diff(neg) == 1) else neg[np.nonzero(np.diff(neg) > 1)[0][0]]
+    x_zero = x[i] - ux[i] * (x[i + 1] - x[i]) / (ux[i + 1] - ux[i])
+    return float(x_zero - 0.5)
+
+
+def setup(p):
+    return cylinder.setup(p)
+
+
+def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    p = CASE.params(QUICK if quick else FULL)
+    s = setup(p)
+    state, hist = run_setup(s, progress=False, desc="cylinder Re 40")
+    T, c_pen, T_mid, c_imp = cylinder.drag_history(hist["series"], float(s.params.dt))
+    t = T / 2
+    last = t >= t[-1] - p["average"]
+    cd = float(np.mean(c_pen[last]))
+    drift = float(np.ptp(c_pen[last]))
+    ld = recirculation_length(s.config, state.omega)
+    checks = [
+        Check(f"C_D at t = {t[-1]:.0f} (D/h = {p['resolution']})", cd, list(CD_RANGE),
+              f"in [{CD_RANGE[0]}, {CD_RANGE[1]}]", CD_RANGE[0] <= cd <= CD_RANGE[1]),
+        Check(f"recirculation length L/D (D/h = {p['resolution']})", ld, list(LD_RANGE),
+              f"in [{LD_RANGE[0]}, {LD_RANGE[1]}]", LD_RANGE[0] <= ld <= LD_RANGE[1]),
+    ]
+    if quick:  # a coarse, short run: the wake is still growing; check that the pipeline gives sane numbers
+        checks = [Check("quick: C_D finite and within 25 % of 1.55", cd, 1.55, "within 25 %", abs(cd / 1.55 - 1) < 0.25)]
+    rows = [{"resolution": p["resolution"], "t_end": p["t_end"], "dt": float(s.params.dt), "steps": int(state.step),
+             "C_D": round(cd, 4), "C_D_spread_last": round(drift, 4), "L_over_D": round(ld, 3),
+             "wall_time_s": round(hist["wall_time"], 1)}]
+    fig, axes = figure(1, 2, figsize=(13, 4))
+    axes[0].plot(t[1:], c_pen[1:], label="jvortex (momentum exchange)")
+    axes[0].axhspan(*CD_RANGE, color="0.85", label="published range")
+    for name, c, _ in PUBLISHED:
+        axes[0].axhline(c, ls=":", lw=0.8)
+    axes[0].set(ylim=(1.0, 3.0), xlabel="t U/D", ylabel="C_D", title=f"cylinder Re 40, D/h = {p['resolution']}")
+    axes[0].legend()
+    axes[1].bar([n for n, _, _ in PUBLISHED] + ["jvortex"], [v for _, _, v in PUBLISHED] + [ld],
+                color=["0.6"] * len(PUBLISHED) + ["C0"])
+    axes[1].axhspan(*LD_RANGE, color="0.9")
+    axes[1].set(ylabel="L/D", title="recirculation length")
+    axes[1].tick_params(axis="x", labelrotation=20)
+    fig_path = save(fig, os.path.join(outdir, "cylinder-steady.png"))
+    plot_vorticity(s.config.grid, state.omega, os.path.join(outdir, "cylinder-steady-vorticity.png"),
+                   f"Re 40, t = {float(state.t):.0f}", bodies=s.params.bodies, t=float(state.t), vmax=5.0)
+    return Validation("cylinder-steady", CITATION, checks, fig_path, rows)
+
+
+CASE = Case(
+    name="cylinder-steady",
+    description="steady cylinder wake at Re 40: C_D and recirculation length",
+    defaults=DEFAULTS,
+    setup=setup,
+    validate=validate,
+)

@@ -1,0 +1,113 @@
+r"""Implicit Brinkman penalization of rigid bodies, and the forces it exerts.
+
+The bodies are porous regions of the flow where the velocity is driven to the
+body's rigid velocity (Angot, Bruneau & Fabrie 1999, Numer. Math. 81, 497-520;
+in vorticity form with remeshed particles: Coquerelle & Cottet 2008, J.
+Comput. Phys. 227, 9121-9137; Rossinelli et al. 2010, J. Comput. Phys. 229,
+3316-3333). One implicit Euler step of
+:math:`\partial_t u = \lambda\sum_i\chi_i(\bar u_i - u)` gives
+
+.. math::  u_\lambda = \frac{u + \lambda\Delta t\sum_i\chi_i\bar u_i}{1 + \lambda\Delta t\sum_i\chi_i},
+           \qquad \omega \leftarrow \omega + \nabla\times(u_\lambda - u),
+
+with :math:`\chi_i = H_\varepsilon(\phi_i)` the smoothed Heaviside of the
+body's level set (:func:`jvortex.levelset.heaviside`). The update is
+unconditionally stable for any :math:`\lambda \ge 0`, and
+:math:`u_\lambda\to\bar u` where :math:`\chi = 1` as
+:math:`\lambda\Delta t\to\infty`; one term enforces both the normal and the
+tangential no-slip condition. Vorticity inside the bodies is kept (the seed:
+discarding it would break the circulation budget).
+
+**Circulation budget.** :math:`u_\lambda - u` vanishes away from the bodies,
+so the curl of it (:func:`jvortex.operators.make_curl`) sums to zero over the
+grid: penalization generates vorticity of zero net circulation, a sheet on
+the fluid side and its opposite in the body. Transport and remeshing conserve
+circulation; only diffusion through the edge of an unbounded box and the
+outflow damping (:mod:`jvortex.outflow`) remove any.
+
+**Forces** (per unit fluid density, :math:`\rho_f = 1`). The penalization
+force on the fluid is :math:`\lambda\chi_i(\bar u_i - u_\lambda)`; the fluid
+inside body :math:`i` has momentum :math:`|S_i|\bar u_i`, so the hydrodynamic
+force and torque on the body are (momentum exchange)
+
+.. math::  F_i = \int\lambda\chi_i(u_\lambda - \bar u_i)\,dx + |S_i|\,\dot{\bar V}_i, \qquad
+           M_i = \int (x - X_i)\times\lambda\chi_i(u_\lambda - \bar u_i)\,dx + J_i\dot\Omega_i,
+
+with :math:`|S_i| = \int\chi_i` and :math:`J_i = \int\chi_i|x - X_i|^2`.
+For one body, :math:`\sum_i\lambda\chi_i(u_\lambda - \bar u_i) = (u - u_\lambda)/\Delta t`.
+The vortical impulse gives the same total force independently
+(:func:`jvortex.diagnostics.impulse_force`).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .bodies import acceleration, level_set, pose, rigid_velocity
+from .grid import Grid
+from .levelset import heaviside
+from .operators import make_curl
+
+__all__ = ["make_penalization", "penalized_velocity"]
+
+
+def penalized_velocity(u, chis, ubars, lam_dt):
+    r""":math:`u_\lambda = (u + \lambda\Delta t\sum_i\chi_i\bar u_i)/(1 + \lambda\Delta t\sum_i\chi_i)`.
+
+    ``chis`` are the masks ``(*shape)`` and ``ubars`` the rigid velocity
+    fields ``(d, *shape)`` of the bodies. Where one mask is 1,
+    :math:`|u_\lambda - \bar u| = |u - \bar u|/(1 + \lambda\Delta t)`.
+    """
+    den = 1 + lam_dt * sum(chis)
+    return (u + lam_dt * sum(c * ub for c, ub in zip(chis, ubars))) / den
+
+
+def make_penalization(grid: Grid, smoothing: float = 1.5, shift: float = 1.0):
+    r"""Return ``penalize(u, bodies, t, lam, dt) -> (d_omega, forces, torques)``.
+
+    Args (of the closure):
+      u: the flow velocity ``(d, *grid.shape)`` including :math:`U_\infty`.
+      bodies: a tuple of :class:`~jvortex.bodies.Body`.
+      t: the time at which the bodies' poses are taken.
+      lam: the penalization parameter :math:`\lambda` (> 0).
+      dt: the time step.
+
+    With ``inertia=False`` the terms :math:`|S_i|\dot{\bar V}_i` and
+    :math:`J_i\dot\Omega_i` are left out (repeated updates in one step add
+    them once). Returns the vorticity correction :math:`\nabla\times(u_\lambda - u)`, the
+    forces ``(n_bodies, d)`` and torques (2-D: ``(n_bodies,)``) of the
+    module docstring. ``smoothing`` is :math:`\varepsilon/h`, the half-width
+    of the smoothed Heaviside in grid spacings.
+    """
+    nd = grid.ndim
+    curl = make_curl(grid)
+    eps = smoothing * grid.h
+    vol = grid.cell_volume
+    mesh = grid.mesh()
+
+    def penalize(u, bodies, t, lam, dt, inertia=True):
+        dtype = u.dtype
+        x = jnp.stack([jnp.asarray(m, dtype) for m in mesh], axis=-1)
+        chis = [heaviside(level_set(b, x, t) - shift * eps, eps).astype(dtype) for b in bodies]
+        ubars = [rigid_velocity(b, x, t).astype(dtype) for b in bodies]
+        ldt = (lam * dt).astype(dtype)
+        u_lam = penalized_velocity(u, chis, ubars, ldt)
+        forces, torques = [], []
+        for b, c, ub in zip(bodies, chis, ubars):
+            f = (lam.astype(dtype) * c) * (u_lam - ub)  # force density on the body, (d, *shape)
+            X, _ = pose(b, t)
+            a, alpha = acceleration(b, t)
+            area = jnp.sum(c) * vol
+            on = 1.0 if inertia else 0.0
+            forces.append(jnp.sum(f, axis=tuple(range(1, nd + 1))) * vol + on * area * a.astype(dtype))
+            if nd == 2:
+                r = [x[..., k] - X[k].astype(dtype) for k in range(2)]
+                J = jnp.sum(c * (r[0] ** 2 + r[1] ** 2)) * vol
+                torques.append(jnp.sum(r[0] * f[1] - r[1] * f[0]) * vol + on * J * alpha.astype(dtype))
+        d_omega = curl(u_lam - u)
+        n = len(bodies)
+        forces = jnp.stack(forces) if n else jnp.zeros((0, nd), dtype)
+        torques = jnp.stack(torques) if (n and nd == 2) else jnp.zeros((n,) if nd == 2 else (n, 3), dtype)
+        return d_omega, forces, torques
+
+    return penalize

@@ -62,14 +62,20 @@ def _cmd_run(args):
         except SimulationError as e:
             print(f"jvortex run {case.name}: stopped: {e}\nkept: {out}", file=sys.stderr)
             return 2
-    plotting.plot_vorticity(setup.config.grid, state.omega, png, f"{case.name}, t = {float(state.t):.3g}")
-    summary = {"case": case.name, "out": out, "png": png, "steps": int(state.step), "t": float(state.t),
+    bodies = tuple(setup.params.bodies)
+    plotting.plot_vorticity(setup.config.grid, state.omega, png, f"{case.name}, t = {float(state.t):.3g}",
+                            bodies=bodies, t=float(state.t), vmax=setup.extras.get("vmax"))
+    pngs = [png]
+    if bodies:
+        pngs.append(plotting.plot_forces(hist["series"], float(setup.params.dt), os.path.splitext(out)[0] + "-forces.png",
+                                         setup.extras.get("u_ref"), setup.extras.get("length"), case.name))
+    summary = {"case": case.name, "out": out, "png": ", ".join(pngs), "steps": int(state.step), "t": float(state.t),
                "wall_time_s": hist["wall_time"],
                "final": {k: (v[-1].tolist() if hasattr(v[-1], "tolist") else v[-1]) for k, v in hist.items()
                          if k not in ("t", "wall_time", "series")}}
     print(json.dumps(summary, indent=2) if args.json else
           f"{case.name}: {summary['steps']} steps to t = {summary['t']:.4g} in {summary['wall_time_s']:.1f} s\n"
-          f"wrote {out} and {png}")
+          f"wrote {out} and {summary['png']}")
     return 0
 
 

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-__all__ = ["figure", "plot_vorticity", "save", "body_outlines"]
+__all__ = ["figure", "plot_vorticity", "plot_forces", "save", "body_outlines"]
 
 
 def figure(*args, **kwargs):
@@ -73,4 +73,23 @@ def plot_vorticity(grid, omega, path, title=None, bodies=(), t=0.0, vmax=None, x
     if ylim:
         ax.set_ylim(*ylim)
     fig.colorbar(im, ax=ax, label="vorticity" if grid.ndim == 2 else "|vorticity| (z mid-plane)")
+    return save(fig, path)
+
+
+def plot_forces(series, dt, path, u_ref=None, length=None, title=None):
+    """Write a PNG of each body's force history (``Trajectory.history`` / ``history["series"]``).
+
+    With ``u_ref`` and ``length`` the forces are drawn as coefficients
+    :math:`F/(\tfrac12\rho U^2 L)` (x: drag, y: lift), else per unit density.
+    """
+    t = np.asarray(series["t"]) - dt
+    f = np.asarray(series["force"])
+    scale = 1.0 / (0.5 * u_ref**2 * length) if (u_ref and length) else 1.0
+    names = ("C_D", "C_L") if scale != 1.0 else ("F_x", "F_y")
+    fig, ax = figure(figsize=(8, 3.8))
+    for b in range(f.shape[1]):
+        for k in range(min(2, f.shape[2])):
+            ax.plot(t[1:], scale * f[1:, b, k], label=f"body {b}: {names[k]}")
+    ax.set(xlabel="t", ylabel="coefficient" if scale != 1.0 else "force / density", title=title)
+    ax.legend(fontsize=8)
     return save(fig, path)

@@ -16,6 +16,11 @@ Conventions
   paths), except that rebuilding a shape from its leaves does not call
   ``__init__``: a tree of gradients, of optimizer state or of tracers is a
   valid tree even though its "radius" may be negative (see :func:`_pytree`).
+* A batch of shapes is a shape whose leaves carry a leading batch axis,
+  e.g. ``Circle(jnp.array([0.5, 1.0]))``; it is meant for ``jax.vmap``, which
+  maps every leaf, so batch all the leaves of the shape (or ``vmap`` a
+  function that builds the shape from a batched parameter). Calling a batched
+  shape directly is not supported.
 * Parameters are checked when a shape is constructed with concrete values
   (``ValueError`` naming the argument, its value and what is allowed); values
   that are JAX tracers (inside ``jit``/``grad``/``vmap``) are not checked.
@@ -40,14 +45,14 @@ Combinations:
 References
 ----------
 * I. H. Abbott and A. E. von Doenhoff, *Theory of Wing Sections*, Dover, 1959,
-  sec. 6.4 (the NACA 4-digit thickness and mean-line formulas).
+  ch. 6 (the NACA 4-digit thickness distribution and mean line).
 * D. Eberly, *Distance from a Point to an Ellipse, an Ellipsoid, or a
-  Hyperellipsoid*, Geometric Tools, 2013 (the closest point lies in the same
-  quadrant and is the unique stationary point there).
+  Hyperellipsoid*, Geometric Tools (the closest point lies in the quadrant of
+  the query point and is the unique stationary point there).
 * S. Osher and R. Fedkiw, *Level Set Methods and Dynamic Implicit Surfaces*,
   Springer, 2003 (signed distance functions, CSG by min/max).
-* J. Steiner (1840) / H. Hadwiger: the volume of a convex body dilated by a
-  ball (used for the volume of a rounded box).
+* Steiner's formula for the volume of a convex body dilated by a ball (used
+  for the volume of a rounded box).
 """
 
 from __future__ import annotations
@@ -309,7 +314,8 @@ class Transformed(Shape):
     :math:`\phi(x) = \phi_{\rm shape}(R(\alpha)^T (x - x_0))` with
     :math:`x_0` = ``offset`` and :math:`R` the counter-clockwise rotation
     (:func:`rotation`). In 3-D only ``angle=None`` (no rotation) is supported
-    for now; ``angle=None`` is also accepted in 2-D. A rigid motion keeps
+    for now (a concrete zero, such as the default, is stored as ``None``);
+    ``angle=None`` is also accepted in 2-D. A rigid motion keeps
     distances, so the result is exact where ``shape`` is, and
     ``area() = shape.area()``.
     """
@@ -376,7 +382,7 @@ def _ellipse_sdf(x, a, b):
     #    condition h(th) = d/dth |p(th) - q|^2 / 2 = 0 with p = (a cos, b sin),
     #        h(th) = (b^2 - a^2) sin cos + a X sin - b Y cos,
     #    has h(0) = -b Y <= 0 <= a X = h(pi/2), and a single sign change from
-    #    - to + (the minimum; Eberly 2013) -- also on the axes and at the centre.
+    #    - to + (the minimum; Eberly) -- also on the axes and at the centre.
     X, Y, A, B = sg(jnp.abs(qx)), sg(jnp.abs(qy)), sg(a), sg(b)
     X, Y = jnp.broadcast_arrays(X, Y)
     lo = jnp.zeros_like(X)
@@ -403,7 +409,7 @@ def _ellipse_sdf(x, a, b):
     H = (b * b - a * a) * s0 * c0 + a * qx * s0 - b * qy * c0
     dH = (b * b - a * a) * (c0 * c0 - s0 * s0) + a * qx * c0 + b * qy * s0
     scale = sg(a * a + b * b + a * jnp.abs(qx) + b * jnp.abs(qy))
-    ok = jnp.abs(sg(dH)) > 1e-12 * scale
+    ok = jnp.abs(sg(dH)) > 100 * jnp.finfo(dH.dtype).eps * scale
     corr = -H / jnp.where(ok, dH, 1.0)
     corr = jnp.where(ok, corr - sg(corr), 0.0)
     T = T0 + corr
@@ -420,7 +426,7 @@ class Ellipse(Shape):
     :math:`\phi(q) = \pm\min_\theta |q - (a\cos\theta, b\sin\theta)|`, + inside
     :math:`(x/a)^2 + (y/b)^2 < 1`: the true Euclidean distance, not an
     algebraic approximation. The closest point is found in the quadrant of
-    :math:`q` (Eberly 2013) by 64 bisections of its parametric angle on the
+    :math:`q` (Eberly) by 64 bisections of its parametric angle on the
     stationarity condition
     :math:`h(\theta) = (b^2-a^2)\sin\theta\cos\theta + a|x|\sin\theta - b|y|\cos\theta = 0`
     (robust on the axes, at the centre and for any eccentricity; a fixed

@@ -1,5 +1,6 @@
 """Signed distance functions (jvortex.shapes): sign, distance, gradients, transforms, checks."""
 
+import dataclasses
 import math
 
 import jax
@@ -29,7 +30,7 @@ N_BOUNDARY = 20000
 
 # jitted once here (compiled per shape type and argument shapes) to keep the file fast
 call = jax.jit(lambda s, x: s(x))
-grad_x = jax.jit(jax.vmap(jax.grad(lambda s, p: s(p), argnums=1), in_axes=(None, 0)))
+value_and_grad_x = jax.jit(jax.vmap(jax.value_and_grad(lambda s, p: s(p), argnums=1), in_axes=(None, 0)))
 batch_call = jax.jit(jax.vmap(lambda s, x: s(x), in_axes=(0, None)))
 
 
@@ -56,7 +57,7 @@ def spacing(boundary):
 def check_against_brute(shape, x, boundary, inside, tol_extra=0.0, margin=0.02):
     """sign(phi) == inside, |phi| == brute-force distance (the point sampling overestimates it
     by at most ~h^2 / (8 d) at distance d from the boundary, h the sample spacing)."""
-    phi = np.asarray(shape(jnp.asarray(x)))
+    phi = np.asarray(value_and_grad_x(shape, jnp.asarray(x))[0])
     ref = brute_distance(x, boundary)
     keep = ref > margin
     assert keep.sum() > 0.5 * len(x)
@@ -69,9 +70,20 @@ def check_against_brute(shape, x, boundary, inside, tol_extra=0.0, margin=0.02):
     return phi
 
 
-def check_eikonal(shape, x, tol=1e-9):
-    g = grad_x(shape, jnp.asarray(x))
-    np.testing.assert_allclose(np.linalg.norm(np.asarray(g), axis=-1), 1.0, atol=tol)
+def check_x_gradients(shape, x, eikonal=True, fd=True, h=1e-6):
+    """|grad phi| = 1 (eikonal) and grad phi vs central differences, at points x off the medial axis."""
+    x = np.asarray(x, dtype=float)
+    _, g = value_and_grad_x(shape, jnp.asarray(x))
+    g = np.asarray(g)
+    if eikonal:
+        np.testing.assert_allclose(np.linalg.norm(g, axis=-1), 1.0, atol=1e-9)
+    if fd:
+        for i in range(x.shape[-1]):
+            e = np.zeros(x.shape[-1])
+            e[i] = h
+            hi = np.asarray(value_and_grad_x(shape, jnp.asarray(x + e))[0])
+            lo = np.asarray(value_and_grad_x(shape, jnp.asarray(x - e))[0])
+            np.testing.assert_allclose(g[:, i], (hi - lo) / (2 * h), rtol=1e-6, atol=1e-7)
 
 
 def fd_param_grads(make, params, x, h=1e-6):
@@ -80,10 +92,11 @@ def fd_param_grads(make, params, x, h=1e-6):
     params = {k: np.asarray(v, dtype=float) for k, v in params.items()}
 
     @jax.jit
+    @jax.value_and_grad
     def f(p):  # traced parameters: the construction checks are skipped
         return jnp.sum(make(**p)(x))
 
-    g = jax.jit(jax.grad(f))({k: jnp.asarray(v) for k, v in params.items()})
+    _, g = f({k: jnp.asarray(v) for k, v in params.items()})
     for k, v in params.items():
         fd = np.zeros(v.shape)
         for idx in np.ndindex(v.shape):
@@ -92,18 +105,8 @@ def fd_param_grads(make, params, x, h=1e-6):
             lo[k] = v.copy()
             hi[k][idx] += h
             lo[k][idx] -= h
-            fd[idx] = (float(f(hi)) - float(f(lo))) / (2 * h)
+            fd[idx] = (float(f(hi)[0]) - float(f(lo)[0])) / (2 * h)
         np.testing.assert_allclose(np.asarray(g[k]), fd, rtol=1e-6, atol=1e-7, err_msg=k)
-
-
-def fd_x_grads(shape, x, h=1e-6):
-    x = np.asarray(x, dtype=float)
-    g = np.asarray(grad_x(shape, jnp.asarray(x)))
-    for i in range(x.shape[-1]):
-        e = np.zeros(x.shape[-1])
-        e[i] = h
-        fd = (np.asarray(call(shape, jnp.asarray(x + e))) - np.asarray(call(shape, jnp.asarray(x - e)))) / (2 * h)
-        np.testing.assert_allclose(g[:, i], fd, rtol=1e-6, atol=1e-7)
 
 
 def grid_area(shape, lower, upper, n):
@@ -171,9 +174,8 @@ def test_circle_gradients_finite_at_centre_and_exact(pts):
     gr = jax.grad(lambda s: s(jnp.zeros(2)))(c)
     assert np.all(np.isfinite(np.asarray(gx))) and float(gr.radius) == 1.0
     assert isinstance(gr, Circle)
-    away = pts[np.linalg.norm(pts, axis=-1) > 0.1]
-    check_eikonal(c, away)
-    fd_x_grads(c, away[:20])
+    away = np.where(np.linalg.norm(pts, axis=-1, keepdims=True) > 0.1, pts, pts + 0.5)
+    check_x_gradients(c, away)
     fd_param_grads(lambda radius: Circle(radius), {"radius": 0.7}, away[:20])
 
 
@@ -189,7 +191,7 @@ def test_ball_nd_and_volume():
     np.testing.assert_allclose(float(Ball(2.0, ndim=4).area()), np.pi**2 / 2 * 16, rtol=1e-14)
     np.testing.assert_allclose(float(Ball(2.0, ndim=1).area()), 4.0, rtol=1e-14)
     np.testing.assert_allclose(grid_area(b, [-1.5] * 3, [1.5] * 3, 40), float(b.area()), rtol=0.02)
-    check_eikonal(b, x[np.linalg.norm(x, axis=-1) > 0.1])
+    check_x_gradients(b, np.where(np.linalg.norm(x, axis=-1, keepdims=True) > 0.1, x, x + 0.5), fd=False)
 
 
 def test_circle_vmap_jit_and_area():
@@ -235,30 +237,31 @@ SPECIAL = np.array([
 ])
 
 
-@pytest.mark.parametrize("a,b", [(2.0, 1.0), (1.0, 2.0), (1.0, 1.0), (1.0, 0.05), (3.0, 2.9)])
+@pytest.mark.parametrize("a,b", [(2.0, 1.0), (1.0, 2.0), (1.0, 1.0), (1.0, 0.05), (1.0, 1e-3), (3.0, 2.9)])
 def test_ellipse_true_distance_1e12(a, b, rng):
     e = Ellipse(a, b)
     q = np.concatenate([SPECIAL * [a / 2, b], SPECIAL[:, ::-1] * [a, b / 2], rng.normal(0, 1.5, (60, 2)) * [a, b]])
     phi = np.asarray(e(jnp.asarray(q)))
     ref = ellipse_reference(q, a, b)
     np.testing.assert_allclose(phi, ref, rtol=0, atol=1e-12 * max(a, b, 1.0))
-    assert np.all(np.isfinite(np.asarray(grad_x(e, jnp.asarray(q)))))
+    assert np.all(np.isfinite(np.asarray(value_and_grad_x(e, jnp.asarray(q))[1])))
 
 
 def test_ellipse_brute_force_and_eikonal(pts):
     e = Ellipse(2.0, 1.0)
     inside = (pts[:, 0] / 2) ** 2 + pts[:, 1] ** 2 < 1
     check_against_brute(e, pts, ellipse_boundary(2.0, 1.0), inside)
-    check_eikonal(e, pts)
     # on the medial axis (the major-axis segment |x| < (a^2 - b^2)/a) the gradient is one of the two branches
-    check_eikonal(e, np.array([[0.3, 0.0], [-1.0, 0.0], [0.0, 0.0]]))
+    on_axis = np.array([[0.3, 0.0], [-1.0, 0.0], [0.0, 0.0]])
+    check_x_gradients(e, np.concatenate([on_axis, pts[3:]]), fd=False)
+    check_x_gradients(e, pts, eikonal=False)
 
 
 def test_ellipse_gradients_vs_finite_differences(rng):
     # (not on the medial axis |x| < 1.5, y = 0, where phi has a kink in y)
     x = np.concatenate([rng.normal(0, 1.2, (12, 2)) * [2, 1],
                         [[0.5, 1e-3], [2.5, 0.0], [0.0, 0.4], [0.0, -2.0], [1.0, -1e-3], [1e-9, 0.5]]])
-    fd_x_grads(Ellipse(2.0, 1.0), x)
+    check_x_gradients(Ellipse(2.0, 1.0), x, eikonal=False)
     fd_param_grads(lambda a, b: Ellipse(a, b), {"a": 2.0, "b": 1.0}, x)
     fd_param_grads(lambda a, b: Ellipse(a, b), {"a": 0.8, "b": 1.7}, x)
 
@@ -266,7 +269,7 @@ def test_ellipse_gradients_vs_finite_differences(rng):
 def test_ellipse_second_derivatives_vs_finite_differences(rng):
     """d(grad_x phi)/da and the Hessian in x (the implicit Newton term)."""
     x = jnp.asarray(rng.normal(0, 1.2, (8, 2)) * [2, 1])
-    grad_x = jax.vmap(jax.grad(lambda p, a, b: Ellipse(a, b)(p)), in_axes=(0, None, None))
+    grad_x = jax.jit(jax.vmap(jax.grad(lambda p, a, b: Ellipse(a, b)(p)), in_axes=(0, None, None)))
     h = 1e-5
     dga = jax.jit(jax.jacfwd(grad_x, argnums=1))(x, 2.0, 1.0)
     fd = (grad_x(x, 2.0 + h, 1.0) - grad_x(x, 2.0 - h, 1.0)) / (2 * h)
@@ -310,8 +313,7 @@ def test_box_2d_brute_force_and_reference(r, pts):
     inside = box_reference(pts, [1.5, 0.5], r) > 0
     check_against_brute(b, pts, boundary, inside)
     np.testing.assert_allclose(np.asarray(b(pts)), box_reference(pts, [1.5, 0.5], r), atol=1e-14)
-    check_eikonal(b, pts)
-    fd_x_grads(b, pts[:20])
+    check_x_gradients(b, pts)
 
 
 def test_box_3d_values_gradients_volume(rng):
@@ -320,7 +322,7 @@ def test_box_3d_values_gradients_volume(rng):
     assert b.ndim == 3
     x = rng.uniform(-1.5, 1.5, (300, 3))
     np.testing.assert_allclose(np.asarray(b(x)), box_reference(x, h, r), atol=1e-14)
-    check_eikonal(b, x)
+    check_x_gradients(b, x, fd=False)
     fd_param_grads(lambda half_widths, radius: Box(half_widths, radius),
                    {"half_widths": h, "radius": r}, x[:30])
     L = 2 * (h - r)
@@ -365,7 +367,7 @@ def test_polygon_nonconvex_brute_force(orientation, rng):
     x = rng.uniform(-2, 2, (400, 2))
     inside = Path(v).contains_points(x)
     check_against_brute(p, x, polyline(v), inside)
-    check_eikonal(p, x)
+    check_x_gradients(p, x, fd=orientation == 1)
     np.testing.assert_allclose(float(p.area()), 3.0, rtol=1e-14)
     np.testing.assert_allclose(grid_area(p, [-0.8, -0.8], [1.2, 1.2], 200), 3.0, rtol=1e-12)
 
@@ -376,7 +378,7 @@ def test_polygon_random_star_and_gradients(rng):
     p = Polygon(v)
     x = rng.uniform(-2, 2, (300, 2))
     check_against_brute(p, x, polyline(v), Path(v).contains_points(x))
-    fd_x_grads(p, x[:20])
+    check_x_gradients(p, x)
     fd_param_grads(lambda vertices: Polygon(vertices), {"vertices": v}, x[:15])
     area = 0.5 * abs(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
     np.testing.assert_allclose(float(p.area()), area, rtol=1e-14)
@@ -395,14 +397,22 @@ def test_polygon_vmap_jit_chunking_and_boundary(monkeypatch):
     np.testing.assert_allclose(np.asarray(call(Polygon(sq), x)), out[0])
     # the chunked (lax.map) path gives the same values
     grid = jnp.asarray(np.random.default_rng(3).uniform(-2, 2, (37, 5, 2)))
-    full = Polygon(sq)(grid)
+    def loss():  # a new jit each time: the chunk size is read when tracing
+        return jax.jit(jax.value_and_grad(lambda v, x: jnp.sum(Polygon(v)(x) ** 2), argnums=(0, 1)))
+
+    full, full_grads = Polygon(sq)(grid), loss()(sq, grid)
+    assert "scan" not in str(jax.make_jaxpr(lambda x: Polygon(sq)(x))(grid))  # one vectorised pass
     monkeypatch.setattr(shapes, "_POLYGON_CHUNK", 12)
     np.testing.assert_array_equal(np.asarray(Polygon(sq)(grid)), np.asarray(full))
+    chunked = loss()(sq, grid)
+    assert "scan" in str(jax.make_jaxpr(lambda x: Polygon(sq)(x))(grid))  # the lax.map path
+    for g_chunked, g_full in zip(jax.tree_util.tree_leaves(chunked), jax.tree_util.tree_leaves(full_grads)):
+        np.testing.assert_allclose(np.asarray(g_chunked), np.asarray(g_full), atol=1e-14)
     assert full.shape == (37, 5)
     # points on the boundary and at vertices: zero, with finite gradients
     on = jnp.array([[1.0, 0.0], [1.0, 1.0], [0.0, -1.0]])
     np.testing.assert_allclose(np.asarray(Polygon(sq)(on)), 0.0, atol=1e-15)
-    assert np.all(np.isfinite(np.asarray(grad_x(Polygon(sq), on))))
+    assert np.all(np.isfinite(np.asarray(value_and_grad_x(Polygon(sq), on)[1])))
 
 
 # ----------------------------------------------------------------------------
@@ -438,7 +448,7 @@ def test_naca_brute_force(digits, rng):
     # documented polygon error ~ (pi / (n - 1))^2 c / 16 = 3.9e-6 c at n = 400
     check_against_brute(s, x, dense, inside, tol_extra=5e-6, margin=0.003)
     assert int(inside.sum()) > 40
-    check_eikonal(s, x)
+    check_x_gradients(s, x, fd=False)
     if m == 0:  # symmetric
         xm = x * [1, -1]
         np.testing.assert_allclose(np.asarray(s(x)), np.asarray(s(xm)), atol=1e-14)
@@ -467,8 +477,9 @@ def test_naca_digits_chord_and_area():
 
 def test_naca_gradients_vmap_jit(rng):
     x = np.concatenate([rng.uniform([-0.1, -0.15], [1.1, 0.15], (10, 2)), [[0.3, 0.01], [0.5, -0.02]]])
-    make = lambda thickness, camber, camber_position, chord: NACA(thickness, camber, camber_position, chord,  # noqa: E731
-                                                                  n_samples=60)
+    def make(thickness, camber, camber_position, chord):
+        return NACA(thickness, camber, camber_position, chord, n_samples=60)
+
     fd_param_grads(make, {"thickness": 0.12, "camber": 0.03, "camber_position": 0.45, "chord": 1.2}, x)
     g = jax.jit(jax.grad(lambda s: s.area()))(NACA(0.12, 0.03, 0.45))
     h = 1e-6
@@ -507,7 +518,7 @@ def test_fourier_star_brute_force_and_error_bound(rng):
     bound = (2 * np.pi / 512) ** 2 / 8 * (1 + sum((1 + k) ** 2 * (abs(a) + abs(b))
                                                   for k, (a, b) in enumerate(zip(STAR["a"], STAR["b"]), 1)))
     check_against_brute(s, x, dense, Path(dense).contains_points(x), tol_extra=bound)
-    check_eikonal(s, x)
+    check_x_gradients(s, x)
     # the documented O((2 pi / n)^2 r0) error, close to the boundary too
     near = star_dense(**STAR, n=400) * (1 + rng.uniform(-0.01, 0.01, (400, 1)))
     ref = brute_distance(near, dense)
@@ -566,7 +577,7 @@ def test_transformed_offset_rotation_and_gradients(pts):
     body = (pts - off) @ R
     np.testing.assert_allclose(np.asarray(box(pts)), box_reference(body, [1.0, 0.3], 0.1), atol=1e-14)
     np.testing.assert_allclose(np.asarray(box.to_body(pts)), body, atol=1e-15)
-    check_eikonal(box, pts)
+    check_x_gradients(box, pts)
     assert float(box.area()) == float(Box([1.0, 0.3], 0.1).area()) and box.ndim == 2
     make = lambda offset, angle, a, b: Transformed(Ellipse(a, b), offset, angle)  # noqa: E731
     fd_param_grads(make, {"offset": off, "angle": 0.4, "a": 1.5, "b": 0.6}, pts[:15])
@@ -630,14 +641,8 @@ def test_pytree_rebuild_skips_checks():
     # a shape built from traced (even invalid) values inside jit is not checked
     f = jax.jit(lambda r: Circle(r)(jnp.zeros(2)))
     assert float(f(-1.0)) == -1.0
-    with pytest.raises(dataclasses_frozen_error()):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         c.radius = 2.0
-
-
-def dataclasses_frozen_error():
-    import dataclasses
-
-    return dataclasses.FrozenInstanceError
 
 
 # ----------------------------------------------------------------------------

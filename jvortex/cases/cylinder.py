@@ -85,7 +85,8 @@ def setup(p, u_inf=(1.0, 0.0)) -> Setup:
     state = solver.init_state(config, omega, bodies=params.bodies)
     if p.get("start_sheet", True):
         state = solver.enforce_bodies(config, state, params)
-    return Setup(config, state, params, n_steps, save_every, {"nu": nu})
+    return Setup(config, state, params, n_steps, save_every, {"nu": nu, "u_ref": u_ref, "length": 1.0,
+                                                          "vmax": 20.0 if p["re"] >= 300 else 5.0})
 
 
 def drag_history(series, dt, u_ref=1.0, diameter=1.0):

@@ -154,7 +154,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
 CASE = Case(
     name="cylinder-impulsive",
     description="impulsively started cylinder (Re 550 default, 3000), C_D(T) against Koumoutsakos & Leonard 1995",
-    defaults=dict(cylinder.DEFAULTS),
+    defaults=dict(cylinder.DEFAULTS, iterations=2),
     setup=setup,
     validate=validate,
 )

@@ -148,19 +148,19 @@ class Body:
 
 def pose(body: Body, t):
     """``(X, theta)``: position ``(d,)`` and angle at time ``t``."""
-    return body.motion.pose(jnp.asarray(t))
+    return body.motion.pose(jnp.asarray(t, jnp.result_type(float)))
 
 
 def velocity(body: Body, t):
     r"""``(V, Omega)``: :math:`dX/dt` and :math:`d\theta/dt` at ``t`` (exact, by ``jax.jvp``)."""
-    t = jnp.asarray(t)
+    t = jnp.asarray(t, jnp.result_type(float))
     _, (v, w) = jax.jvp(body.motion.pose, (t,), (jnp.ones_like(t),))
     return v, w
 
 
 def acceleration(body: Body, t):
     r"""``(dV/dt, dOmega/dt)`` at ``t`` (exact, by nested ``jax.jvp``)."""
-    t = jnp.asarray(t)
+    t = jnp.asarray(t, jnp.result_type(float))
     _, (a, alpha) = jax.jvp(lambda s: velocity(body, s), (t,), (jnp.ones_like(t),))
     return a, alpha
 

@@ -68,7 +68,7 @@ def make_diagnostics(grid: Grid, velocity=None):
     return diagnostics
 
 
-def impulse_force(t, impulse, dt=None):
+def impulse_force(t, impulse):
     r"""The total hydrodynamic force on the bodies from the vortical impulse.
 
     For an unbounded flow at rest at infinity (in the frame of
@@ -109,7 +109,7 @@ def force_coefficients(force, u_ref, length, rho: float = 1.0):
 def strouhal(t, lift, length, u_ref, t_min: float | None = None):
     r"""Strouhal number :math:`St = f L / U` of the dominant frequency of a lift signal.
 
-    The frequency is the mean of the up-crossings' inverse spacing (zero
+    The frequency is the inverse of the mean spacing of the up-crossings (zero
     crossings of the signal minus its mean over ``t >= t_min``, located by
     linear interpolation), which is accurate to a fraction of a percent over a
     few periods, unlike an FFT peak on a short record. Returns ``nan`` when

@@ -178,8 +178,19 @@ def heaviside(phi, eps):
     phi = jnp.asarray(phi)
     r = phi / eps
     inside = jnp.abs(r) <= 1
-    rs = jnp.where(inside, r, 0.0)
-    mid = 0.5 * (1 + rs + jnp.sin(jnp.pi * rs) / jnp.pi)
+    # Evaluated without cancellation: with x = pi (1 - |r|), the tail is
+    # (x - sin x) / (2 pi), by its Taylor series for x < 1 (float32 would
+    # otherwise lose it below ~4e-8, which lam*dt ~ 1e6 turns into percent
+    # errors of the penalized velocity), and H(r) = 1 - H(-r) for r > 0.
+    ra = jnp.where(inside, jnp.where(r <= 0, r, -r), 0.0)  # -|r| with one-sided derivatives at 0
+    x = jnp.pi * (1 + ra)
+    small = x < 1
+    xs = jnp.where(small, x, 0.0)
+    x2 = xs * xs
+    series = xs * x2 / 6 * (1 - x2 / 20 * (1 - x2 / 42 * (1 - x2 / 72 * (1 - x2 / 110))))
+    tail = jnp.where(small, series, x - jnp.sin(x)) / (2 * jnp.pi)
+    tail = jnp.where(tail > 0, tail, 0.0)  # never negative (no convex-combination breach in u_lambda)
+    mid = jnp.where(r <= 0, tail, 1 - tail)
     return jnp.where(inside, mid, jnp.where(r > 0, 1.0, 0.0))
 
 

@@ -30,20 +30,34 @@ force on the fluid is :math:`\lambda\chi_i(\bar u_i - u_\lambda)`; the fluid
 inside body :math:`i` has momentum :math:`|S_i|\bar u_i`, so the hydrodynamic
 force and torque on the body are (momentum exchange)
 
-.. math::  F_i = \int\lambda\chi_i(u_\lambda - \bar u_i)\,dx + |S_i|\,\dot{\bar V}_i, \qquad
-           M_i = \int (x - X_i)\times\lambda\chi_i(u_\lambda - \bar u_i)\,dx + J_i\dot\Omega_i,
+.. math::  F_i = \int\lambda\chi_i(u_\lambda - \bar u_i)\,dx
+                 + \frac{d}{dt}\int\chi_i\bar u_i\,dx, \qquad
+           M_i = \int (x - X_i)\times\lambda\chi_i(u_\lambda - \bar u_i)\,dx
+                 + J_i\dot\Omega_i + m_i\times\dot V_i,
 
-with :math:`|S_i| = \int\chi_i` and :math:`J_i = \int\chi_i|x - X_i|^2`.
-For one body, :math:`\sum_i\lambda\chi_i(u_\lambda - \bar u_i) = (u - u_\lambda)/\Delta t`.
-The vortical impulse gives the same total force independently
-(:func:`jvortex.diagnostics.impulse_force`).
+where the interior momentum :math:`\int\chi_i\bar u_i = |S_i|V_i + \Omega_i\hat z\times m_i`
+has the rate :math:`|S_i|\dot V_i + \dot\Omega_i\hat z\times m_i - \Omega_i^2 m_i`, with
+:math:`|S_i| = \int\chi_i`, the first moment :math:`m_i = \int\chi_i(x - X_i)` (zero
+when :math:`X_i` is the mask's centroid) and :math:`J_i = \int\chi_i|x - X_i|^2`; the
+accelerations are taken at :math:`t^n` (an :math:`O(\Delta t)` approximation of
+the interior's acceleration over the step). Summed over the bodies,
+:math:`\sum_i\lambda\chi_i(u_\lambda - \bar u_i) = (u - u_\lambda)/\Delta t`.
+3-D: forces only (the torques are zero for now).
+
+The vortical impulse :math:`I = \int x\times\omega` gives the total force again
+(:func:`jvortex.diagnostics.impulse_force`). It is not independent of the
+momentum exchange: in 2-D the impulse of :math:`\nabla\times v` is
+:math:`\int v`, so the penalization changes :math:`I` by exactly
+:math:`-\Delta t\sum_i F_i` (minus the interior terms); the agreement of the
+two measures how well transport, diffusion, remeshing and the box edges
+conserve the impulse.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .bodies import acceleration, level_set, pose, rigid_velocity
+from .bodies import acceleration, level_set, pose, rigid_velocity, velocity
 from .grid import Grid
 from .levelset import heaviside
 from .operators import make_curl
@@ -92,18 +106,30 @@ def make_penalization(grid: Grid, smoothing: float = 1.5, shift: float = 1.0):
         ubars = [rigid_velocity(b, x, t).astype(dtype) for b in bodies]
         ldt = (lam * dt).astype(dtype)
         u_lam = penalized_velocity(u, chis, ubars, ldt)
+        den = 1 + ldt * sum(chis)
         forces, torques = [], []
+        on = 1.0 if inertia else 0.0
         for b, c, ub in zip(bodies, chis, ubars):
-            f = (lam.astype(dtype) * c) * (u_lam - ub)  # force density on the body, (d, *shape)
+            # u_lam - ub written without cancellation (where u_lam rounds to ub, the difference is not lost)
+            slip = ((u - ub) + ldt * sum(cj * (uj - ub) for cj, uj in zip(chis, ubars))) / den
+            f = (lam.astype(dtype) * c) * slip  # force density on the body, (d, *shape)
             X, _ = pose(b, t)
+            _, w = velocity(b, t)
             a, alpha = acceleration(b, t)
+            a, alpha, w = a.astype(dtype), jnp.asarray(alpha, dtype), jnp.asarray(w, dtype)
             area = jnp.sum(c) * vol
-            on = 1.0 if inertia else 0.0
-            forces.append(jnp.sum(f, axis=tuple(range(1, nd + 1))) * vol + on * area * a.astype(dtype))
+            r = [x[..., k] - X[k].astype(dtype) for k in range(nd)]
+            m = jnp.stack([jnp.sum(c * rk) for rk in r]) * vol  # first moment about X
+            F = jnp.sum(f, axis=tuple(range(1, nd + 1))) * vol
             if nd == 2:
-                r = [x[..., k] - X[k].astype(dtype) for k in range(2)]
+                # d/dt of the interior momentum |S| V + Omega z x m, with dm/dt = Omega z x m
+                zxm = jnp.stack([-m[1], m[0]])
+                forces.append(F + on * (area * a + alpha * zxm - w**2 * m))
                 J = jnp.sum(c * (r[0] ** 2 + r[1] ** 2)) * vol
-                torques.append(jnp.sum(r[0] * f[1] - r[1] * f[0]) * vol + on * J * alpha.astype(dtype))
+                M = jnp.sum(r[0] * f[1] - r[1] * f[0]) * vol
+                torques.append(M + on * (J * alpha + m[0] * a[1] - m[1] * a[0]))
+            else:
+                forces.append(F + on * area * a)
         d_omega = curl(u_lam - u)
         n = len(bodies)
         forces = jnp.stack(forces) if n else jnp.zeros((0, nd), dtype)

@@ -136,6 +136,8 @@ class Config:
             raise ValueError(f"mask_shift={self.mask_shift!r}: must be in [0, 1] (in units of the smoothing width)")
         if int(self.penalization_iterations) != self.penalization_iterations or self.penalization_iterations < 1:
             raise ValueError(f"penalization_iterations={self.penalization_iterations!r}: must be an integer >= 1")
+        if int(self.damping_width) != self.damping_width:
+            raise ValueError(f"damping_width={self.damping_width!r}: must be an integer number of cells")
         damping_mask(self.grid, self.damping_width)  # checks the width
 
     @property
@@ -264,14 +266,16 @@ def make_params(nu, dt, u_inf=None, *, ndim: int = 2, dtype=None, bodies=(), lam
 
 
 MIN_POINTS_ACROSS = 8
+EDGE_LAYERS = 4
 
 
 def check_bodies(config: Config, bodies, t: float = 0.0):
     """Check concrete bodies against the grid at time ``t``.
 
     Raises:
-      ValueError: for a body that reaches the edge of the box (its smoothed
-        mask must vanish on the boundary nodes), or one thinner than
+      ValueError: for a body that reaches the edge of the box (its mask must
+        vanish on the outer :data:`EDGE_LAYERS` node layers, which the
+        finite-difference curl reads through its extrapolated ghosts), or one thinner than
         :data:`MIN_POINTS_ACROSS` grid points (twice its largest inscribed
         radius, ``2 max phi``, divided by ``h``).
     """
@@ -280,13 +284,16 @@ def check_bodies(config: Config, bodies, t: float = 0.0):
     grid = config.grid
     x = np.stack(grid.mesh(), axis=-1)
     eps = config.smoothing * grid.h
+    support = (config.mask_shift - 1) * eps  # the mask is > 0 where phi > support
+    k = EDGE_LAYERS
     for i, b in enumerate(bodies):
         phi = np.asarray(level_set(b, jnp.asarray(x), t))
-        edge = np.concatenate([np.moveaxis(phi, a, 0)[[0, -1]].ravel() for a in range(grid.ndim)])
-        if np.any(edge > -eps):
-            raise ValueError(f"bodies[{i}]: the body reaches the edge of the box (its level set is "
-                             f"{edge.max():.3g} > -{eps:.3g} = -smoothing*h on the boundary); move it inside or "
-                             "enlarge the grid")
+        edge = np.concatenate([np.concatenate([np.moveaxis(phi, a, 0)[:k].ravel(), np.moveaxis(phi, a, 0)[-k:].ravel()])
+                               for a in range(grid.ndim)])
+        if np.any(edge > support):
+            raise ValueError(f"bodies[{i}]: the body reaches the edge of the box (its mask is nonzero within "
+                             f"{k} nodes of the boundary: level set {edge.max():.3g} > {support:.3g}); move it "
+                             "inside or enlarge the grid")
         across = 2 * float(phi.max()) / grid.h
         if across < MIN_POINTS_ACROSS:
             raise ValueError(f"bodies[{i}]: only {across:.3g} grid points across the body (twice its inscribed "
@@ -365,6 +372,9 @@ def make_step(config: Config):
         half_nu_dt = params.nu.astype(state.omega.dtype) * dt / 2
         omega = state.omega
         bodies = tuple(params.bodies)
+        if bodies and params.lam is None:
+            raise ValueError("params.lam is None but params.bodies is not empty: build Params with make_params(..., "
+                             "bodies=..., lam=...)")
         if jnp.shape(state.forces)[0] != len(bodies):
             raise ValueError(f"state.forces has {jnp.shape(state.forces)[0]} bodies but params.bodies has "
                              f"{len(bodies)}: build the state with init_state(config, omega, bodies=params.bodies)")
@@ -415,7 +425,7 @@ def enforce_bodies(config: Config, state: State, params: Params, iterations: int
     :math:`u_\lambda - u` changes the velocity), so the slip falls
     geometrically. This is the vortex sheet that an impulsive start creates at
     :math:`t = 0^+`: starting from it, the first steps do not spend their force on
-    the start's added-mass impulse. The force arrays are left at zero.
+    the start's added-mass impulse. The force arrays are left unchanged.
     """
     velocity = _operators(config)[0]
     penalize = make_penalization(config.grid, config.smoothing, config.mask_shift)

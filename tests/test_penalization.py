@@ -152,3 +152,61 @@ def test_bad_bodies_are_refused():
     p = jv.make_params(0.01, 0.1, bodies=(body,))
     with pytest.raises(ValueError, match="init_state"):
         jv.make_step(cfg)(jv.init_state(cfg, jnp.zeros(grid.shape)), p)
+
+
+def test_mask_is_accurate_in_float32_tail():
+    """lam*dt ~ 1e6 multiplies the mask's outer tail: float32 must keep it to relative precision."""
+    r = np.linspace(-1.0, -0.9, 1001).astype(np.float32)  # compare at the same (float32) points
+    h32 = np.asarray(jv.levelset.heaviside(jnp.asarray(r, jnp.float32), 1.0), float)
+    h64 = np.asarray(jv.levelset.heaviside(jnp.asarray(r, jnp.float64), 1.0))
+    assert np.all(h32 >= 0)
+    m = h64 > 1e-30
+    assert np.max(np.abs(h32[m] - h64[m]) / h64[m]) < 1e-5
+
+
+def test_moving_body_force_is_the_same_in_float32_and_float64():
+    grid = _grid()
+    pen = jv.make_penalization(grid, 1.5)
+    body = jv.Body(Circle(jnp.asarray(0.5)), jv.Oscillating(jnp.zeros(2), jnp.array([0.4, 0.0]), 0.5))
+    rng = np.random.default_rng(1)
+    u = 0.3 * rng.normal(size=(2,) + grid.shape)
+    out = {}
+    for dt in (jnp.float32, jnp.float64):
+        _, F, M = pen(jnp.asarray(u, dt), (body,), jnp.asarray(0.1, dt), jnp.asarray(1e8, dt), jnp.asarray(0.01, dt))
+        out[dt] = np.asarray(F, float)
+    np.testing.assert_allclose(out[jnp.float32], out[jnp.float64], rtol=1e-4, atol=1e-4 * np.abs(out[jnp.float64]).max())
+
+
+def test_interior_inertia_of_an_off_centre_rotating_body():
+    """Fluid moving rigidly with the body (no slip): the force is the rate of change of the
+    interior momentum, here the centripetal -Omega^2 m for a mask centroid off the axis."""
+    grid = _grid(96, 96)
+    pen = jv.make_penalization(grid, 1.5)
+    Om = 1.3
+    shape = jv.shapes.Transformed(Circle(jnp.asarray(0.4)), jnp.array([0.6, 0.0]))
+    body = jv.Body(shape, jv.Rotating(jnp.array([1.0, 1.5]), Om, 0.0))
+    x = jnp.stack([jnp.asarray(m) for m in grid.mesh()], axis=-1)
+    u = jv.bodies.rigid_velocity(body, x, 0.0)
+    _, F, M = pen(u, (body,), jnp.asarray(0.0), jnp.asarray(1e8), jnp.asarray(0.01))
+    chi = jv.levelset.heaviside(jv.bodies.level_set(body, x, 0.0) - 1.5 * grid.h, 1.5 * grid.h)
+    m = np.array([float(jnp.sum(chi * (x[..., k] - [1.0, 1.5][k]))) for k in range(2)]) * grid.h**2
+    assert np.linalg.norm(m) > 0.1
+    np.testing.assert_allclose(np.asarray(F[0]), -Om**2 * m, rtol=1e-6, atol=1e-9)
+    assert abs(float(M[0])) < 1e-9  # constant rotation, no acceleration: no torque
+
+
+def test_oscillating_body_force_matches_impulse_budget():
+    """Force (momentum exchange + interior inertia) against -dI/dt + |S| dV/dt, step by step."""
+    grid = _grid(96, 64)
+    cfg = jv.Config(grid)
+    body = jv.Body(Circle(jnp.asarray(0.5)), jv.Oscillating(jnp.array([0.5, 0.0]), jnp.array([0.3, 0.0]), 0.5))
+    p = jv.make_params(0.02, 0.02, bodies=(body,))
+    st = jv.init_state(cfg, jnp.zeros(grid.shape), bodies=p.bodies)
+    _, traj = jv.simulate(cfg, st, p, 30, 30, save_fields=False)
+    h = traj.history
+    t = np.asarray(h["t"])
+    _, f_imp = jv.impulse_force(np.concatenate([[0.0], t]), np.concatenate([np.zeros((1, 2)), np.asarray(h["impulse"])]))
+    a = np.array([float(jv.bodies.acceleration(body, tn)[0][0]) for tn in t - 0.02])
+    area = np.pi * 0.5**2
+    f_pen = np.asarray(h["force"])[:, 0, 0]
+    np.testing.assert_allclose(f_pen[5:], f_imp[5:, 0] + area * a[5:], rtol=0.05, atol=0.02 * np.abs(f_pen).max())

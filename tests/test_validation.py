@@ -16,7 +16,8 @@ def _check(name, tmp_path):
     assert (tmp_path / f"{name}.png").exists()
 
 
-@pytest.mark.parametrize("name", ["taylor-green", "lamb-oseen", "conservation", "ellipse-perimeter"])
+@pytest.mark.parametrize("name", ["taylor-green", "lamb-oseen", "conservation", "ellipse-perimeter",
+                                  "cylinder-impulsive", "cylinder-steady", "cylinder-wake"])
 def test_quick_validation(name, tmp_path):
     _check(name, tmp_path)
 

@@ -89,13 +89,25 @@ def setup(p, u_inf=(1.0, 0.0)) -> Setup:
                                                           "vmax": 20.0 if p["re"] >= 300 else 5.0})
 
 
-def drag_history(series, dt, u_ref=1.0, diameter=1.0):
-    """``(T, C_pen, T_mid, C_imp)``: force coefficients by momentum exchange (at each step's
-    start, ``t - dt``) and by the vortical impulse (at step midpoints), against :math:`T = tU/R`."""
+def drag_history(series, dt, impulse0, u_ref=1.0, diameter=1.0):
+    r"""``(T, C_pen, C_imp)``: the drag coefficient of each step by momentum exchange and by the
+    vortical impulse, against :math:`T = tU/R` at the step's start :math:`t^n`.
+
+    ``impulse0`` is the impulse of the initial state (the impulsive start's sheet
+    has one). ``C_imp[n] = -(I^{n+1} - I^n)/\Delta t`` comes from the same step as
+    ``C_pen[n]``, so the two are compared index by index.
+    """
     t = np.asarray(series["t"])
     c_pen = force_coefficients(np.asarray(series["force"])[:, 0, 0], u_ref, diameter)
-    t_mid, f_imp = impulse_force(np.concatenate([[t[0] - dt], t]),
-                                 np.concatenate([np.zeros((1, 2)), np.asarray(series["impulse"])]))
+    _, f_imp = impulse_force(np.concatenate([[t[0] - dt], t]),
+                             np.concatenate([np.asarray(impulse0)[None], np.asarray(series["impulse"])]))
     c_imp = force_coefficients(f_imp[:, 0], u_ref, diameter)
     R = diameter / 2
-    return (t - dt) * u_ref / R, c_pen, t_mid * u_ref / R, c_imp
+    return (t - dt) * u_ref / R, c_pen, c_imp
+
+
+def initial_impulse(setup):
+    """The impulse of ``setup.state`` (for :func:`drag_history`)."""
+    grid = setup.config.grid
+    return np.asarray(solver._impulse(grid, setup.state.omega, [jnp.asarray(m, setup.state.omega.dtype)
+                                                               for m in grid.mesh()]))

@@ -80,7 +80,7 @@ def _extremum(T, c, rng, kind):
     return float(T[keep][i]), float(c[keep][i])
 
 
-def compare(re, T, c_pen, T_mid, c_imp):
+def compare(re, T, c_pen, c_imp):
     """The checks of one run against the reference at ``re`` (550 or 3000)."""
     ref = KL95[int(re)]
     Tr, Cr = ref[:, 0], ref[:, 1]
@@ -92,9 +92,8 @@ def compare(re, T, c_pen, T_mid, c_imp):
     out["t_peak"], out["c_peak"] = _extremum(T, c_pen, PEAK_RANGE[int(re)], "max")
     out["ref_t_min"], out["ref_c_min"] = _extremum(Tr, Cr, MIN_RANGE, "min")
     out["ref_t_peak"], out["ref_c_peak"] = _extremum(Tr, Cr, PEAK_RANGE[int(re)], "max")
-    Tc = np.linspace(1.0, min(6.0, T_mid[-1]), 101)
-    a, b = np.interp(Tc, T, c_pen), np.interp(Tc, T_mid, c_imp)
-    out["agreement"] = float(np.max(np.abs(a - b) / np.abs(a)))
+    sel = (T >= 1.0) & (T <= 6.0)
+    out["agreement"] = float(np.max(np.abs(c_pen[sel] - c_imp[sel]) / np.abs(c_pen[sel])))
     Te = np.linspace(0.05, 0.1, 11)
     out["early"] = float(np.mean(np.abs(np.interp(Te, T, c_pen) / collins_dennis(re, Te) - 1)))
     return out
@@ -107,8 +106,8 @@ def setup(p):
 def run(p, progress=False):
     s = setup(p)
     state, hist = run_setup(s, progress=progress, desc=f"cylinder Re {p['re']:g}")
-    T, c_pen, T_mid, c_imp = cylinder.drag_history(hist["series"], float(s.params.dt))
-    return s, state, hist, (T, c_pen, T_mid, c_imp)
+    T, c_pen, c_imp = cylinder.drag_history(hist["series"], float(s.params.dt), cylinder.initial_impulse(s))
+    return s, state, hist, (T, c_pen, c_imp)
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
@@ -117,8 +116,8 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     fig, axes = figure(1, len(runs), figsize=(6.5 * len(runs), 4.5), squeeze=False)
     for ax, (re, over) in zip(axes[0], runs):
         p = CASE.params(over)
-        s, state, hist, (T, c_pen, T_mid, c_imp) = run(p)
-        r = compare(re, T, c_pen, T_mid, c_imp)
+        s, state, hist, (T, c_pen, c_imp) = run(p)
+        r = compare(re, T, c_pen, c_imp)
         tag = f"Re {re}, D/h = {p['resolution']}"
         mad_tol = QUICK_MAD_TOL if quick else MAD_TOL[re]
         checks.append(Check(f"{tag}: mean |C_D - KL95|/KL95 over 1 <= T <= 6", r["mad"], "KL95",
@@ -135,8 +134,8 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
                      "wall_time_s": round(hist["wall_time"], 1), **{k: round(v, 4) for k, v in r.items()}})
         ref = KL95[re]
         ax.plot(ref[:, 0], ref[:, 1], "ko", ms=3, label="Koumoutsakos & Leonard 1995")
-        ax.plot(T[1:], c_pen[1:], "C0-", lw=1.2, label="jvortex, momentum exchange")
-        ax.plot(T_mid[1:], c_imp[1:], "C1--", lw=1.0, label="jvortex, vortical impulse")
+        ax.plot(T, c_pen, "C0-", lw=1.2, label="jvortex, momentum exchange")
+        ax.plot(T, c_imp, "C1--", lw=1.0, label="jvortex, vortical impulse")
         Te = np.linspace(0.02, 0.3, 50)
         ax.plot(Te, collins_dennis(re, Te), "k:", lw=0.8, label="Collins & Dennis (T < 0.1)")
         ax.set(xlim=(0, 6.2), ylim=(0, 2.0), xlabel="T = tU/R", ylabel="C_D",

@@ -43,19 +43,25 @@ DEFAULTS = dict(cylinder.DEFAULTS, re=40.0, resolution=32, x0=-3.0, x1=9.0, y0=-
 
 
 def recirculation_length(config, omega, u_inf=(1.0, 0.0)):
-    """``L/D``: from the rear of the cylinder (x = 0.5) to the first node behind it where
-    ``u_x(x, 0)`` is positive again (linear interpolation between nodes)."""
+    """``L/D``: from the rear of the cylinder (x = 0.5) to where the centreline velocity
+    ``u_x(x, 0)`` turns positive again (linear interpolation in x, and in y between the
+    two rows around y = 0 when no row lies on it). Zero when there is no bubble, i.e.
+    when ``u_x`` is not negative within two cells of the rear."""
     grid = config.grid
     u = np.asarray(_operators(config)[0](jnp.asarray(omega)))[0] + u_inf[0]
-    x = grid.axes()[0]
-    y = grid.axes()[1]
-    j = int(np.argmin(np.abs(y)))
-    ux = 0.5 * (u[:, j] + u[:, j - 1]) if abs(y[j]) > 1e-12 else u[:, j]
-    behind = np.nonzero(x > 0.5)[0]
-    neg = behind[ux[behind] < 0]
-    if len(neg) == 0:
+    x, y = grid.axes()
+    j = int(np.searchsorted(y, 0.0))  # y[j-1] < 0 <= y[j]
+    wy = (0.0 - y[j - 1]) / (y[j] - y[j - 1])
+    ux = (1 - wy) * u[:, j - 1] + wy * u[:, j]
+    i = int(np.searchsorted(x, 0.5))  # first node behind the rear
+    if not np.any(ux[i:i + 3] < 0):
         return 0.0
-    i = neg[-1] if np.all(np.diff(neg) == 1) else neg[np.nonzero(np.diff(neg) > 1)[0][0]]
+    while i < len(x) - 1 and ux[i] >= 0:
+        i += 1
+    while i < len(x) - 1 and ux[i + 1] < 0:
+        i += 1
+    if i >= len(x) - 1:
+        raise ValueError("recirculation_length: the bubble reaches the end of the box; enlarge the box")
     x_zero = x[i] - ux[i] * (x[i + 1] - x[i]) / (ux[i + 1] - ux[i])
     return float(x_zero - 0.5)
 
@@ -68,7 +74,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     p = CASE.params(QUICK if quick else FULL)
     s = setup(p)
     state, hist = run_setup(s, progress=False, desc="cylinder Re 40")
-    T, c_pen, T_mid, c_imp = cylinder.drag_history(hist["series"], float(s.params.dt))
+    T, c_pen, _ = cylinder.drag_history(hist["series"], float(s.params.dt), cylinder.initial_impulse(s))
     t = T / 2
     last = t >= t[-1] - p["average"]
     cd = float(np.mean(c_pen[last]))
@@ -86,7 +92,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
              "C_D": round(cd, 4), "C_D_spread_last": round(drift, 4), "L_over_D": round(ld, 3),
              "wall_time_s": round(hist["wall_time"], 1)}]
     fig, axes = figure(1, 2, figsize=(13, 4))
-    axes[0].plot(t[1:], c_pen[1:], label="jvortex (momentum exchange)")
+    axes[0].plot(t, c_pen, label="jvortex (momentum exchange)")
     axes[0].axhspan(*CD_RANGE, color="0.85", label="published range")
     for name, c, _ in PUBLISHED:
         axes[0].axhline(c, ls=":", lw=0.8)

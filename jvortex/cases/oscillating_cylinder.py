@@ -9,11 +9,11 @@ periods,
 .. math::  F_x = -\tfrac12\rho D C_d |U|U - \rho\frac{\pi D^2}{4} C_a \dot U,
 
 where :math:`U` is the body velocity and :math:`C_a` the added-mass
-coefficient (potential flow: 1). The force includes the inertia of the
-body's own volume (:mod:`jvortex.penalization`), removed here so that
-:math:`C_a` is the fluid's. This case has no pass/fail validation yet: we have
-not confirmed published coefficients from their source, so ``jvortex run``
-reports the fit and draws it.
+coefficient (potential flow: 1). The solver's force is already the fluid's
+force on the body (the interior's inertia is accounted for in
+:mod:`jvortex.penalization`). This case has no pass/fail validation yet: we
+have not confirmed published coefficients from their source; ``jvortex run``
+draws the force history and :func:`morison_fit` fits it.
 """
 
 from __future__ import annotations
@@ -32,15 +32,17 @@ def setup(p):
 
 
 def morison_fit(t, force, amplitude, frequency, t_min):
-    """``(C_d, C_a)`` of the fit described in the module docstring (body frame: fluid at rest, D = 1, rho = 1)."""
+    """``(C_d, C_a)`` of the fit described in the module docstring (fluid at rest, D = 1, rho = 1).
+
+    ``t`` are the force times (``history["t"] - dt``: the force of a step is taken at its start).
+    """
     t = np.asarray(t)
     w = 2 * np.pi * frequency
     U = amplitude * w * np.cos(w * t)
     dU = -amplitude * w**2 * np.sin(w * t)
     keep = t >= t_min
-    fluid = np.asarray(force)[keep] - (np.pi / 4) * dU[keep]  # remove the body-volume inertia
     A = np.stack([-0.5 * np.abs(U[keep]) * U[keep], -(np.pi / 4) * dU[keep]], axis=1)
-    (cd, ca), *_ = np.linalg.lstsq(A, fluid, rcond=None)
+    (cd, ca), *_ = np.linalg.lstsq(A, np.asarray(force)[keep], rcond=None)
     return float(cd), float(ca)
 
 

@@ -35,11 +35,14 @@ CD_RANGE = (1.50, 1.60)
 LD_RANGE = (2.10, 2.35)
 PUBLISHED = [("Dennis & Chang 1970", 1.522, 2.345), ("Fornberg 1980", 1.498, 2.24),
              ("Linnick & Fasel 2005", 1.54, 2.28), ("Taira & Colonius 2007", 1.54, 2.30)]
-FULL = {"resolution": 48}
+# Domain-size study (D/32, two penalization updates, t = 40-60; the outflow band removes the far wake):
+# box end x1 = 9: C_D 1.558, L/D 1.98; x1 = 17: 1.518, 2.09; x1 = 25: 1.506, 2.10. D/48 at x1 = 9 gives
+# 1.560, 2.01 (resolution matters less than the wake's truncation).
+FULL = {"resolution": 32}
 QUICK = {"resolution": 24, "t_end": 20.0, "x1": 6.0}
 
-DEFAULTS = dict(cylinder.DEFAULTS, re=40.0, resolution=32, x0=-3.0, x1=9.0, y0=-3.0, y1=3.0, t_end=60.0,
-                damping=16, average=5.0, n_saves=20)
+DEFAULTS = dict(cylinder.DEFAULTS, re=40.0, resolution=32, x0=-3.0, x1=25.0, y0=-3.0, y1=3.0, t_end=60.0,
+                damping=16, average=5.0, iterations=2, n_saves=20)
 
 
 def recirculation_length(config, omega, u_inf=(1.0, 0.0)):

@@ -31,8 +31,8 @@ CD_RANGE, CL_RANGE, ST_RANGE = (1.32, 1.40), (0.30, 0.34), (0.160, 0.170)
 FULL = {"resolution": 32}
 QUICK = {"resolution": 16, "t_end": 40.0, "x1": 8.0, "window": 15.0, "smoothing": 1.0}
 
-DEFAULTS = dict(cylinder.DEFAULTS, re=100.0, resolution=32, x0=-3.0, x1=12.0, y0=-4.0, y1=4.0, t_end=120.0,
-                damping=16, window=40.0, kick=0.2, n_saves=40)
+DEFAULTS = dict(cylinder.DEFAULTS, re=100.0, resolution=32, x0=-3.0, x1=20.0, y0=-4.0, y1=4.0, t_end=100.0,
+                cfl=1.0, damping=16, window=30.0, kick=0.2, iterations=2, n_saves=40)
 
 
 def setup(p):

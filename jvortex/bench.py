@@ -28,10 +28,11 @@ default 2) against the scatter form. Rows::
      "scatter_over_stencil" (remesh time ratio, stencil rows only)}
 
 ``bodies`` -- a step with one body (fixed circle, oscillating circle, NACA
-0012) against the same step without, on the cylinder case's unbounded grid.
+0024) against the same step without, on the cylinder case's unbounded grid.
 Rows::
 
-    {"resolution", "grid", "bodies", "step_ms", "overhead" (with / without - 1, goal <= 0.25)}
+    {"resolution", "grid", "bodies", "penalization_iterations", "step_ms" (per step, in a 10-step scan),
+     "overhead" (with / without - 1, goal <= 0.25)}
 
 ``vs-jaxcfd`` -- error against wall time to the same final time on the
 decaying-turbulence case (:mod:`jvortex.cases.decaying_turbulence`): jvortex
@@ -52,6 +53,7 @@ Rows::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import platform
 import time
@@ -310,27 +312,34 @@ def bodies_overhead(quick: bool = False) -> dict:
             "fixed circle": (Body(Circle(jnp.asarray(0.5)), Fixed(jnp.zeros(2))),),
             "oscillating circle": (Body(Circle(jnp.asarray(0.5)),
                                         Oscillating(jnp.zeros(2), jnp.array([0.0, 0.2]), jnp.asarray(0.2))),),
-            "fixed NACA 0012 (400-point polygon)": (Body(NACA.from_digits("0012", chord=1.0),
-                                                         Fixed(jnp.array([-0.5, 0.0]), 0.1)),),
+            "fixed NACA 0024, chord 2 (400-point polygon)": (Body(NACA.from_digits("0024", chord=2.0),
+                                                                  Fixed(jnp.array([-0.8, 0.0]), 0.1)),),
         }
-        step = jax.jit(solver.make_step(cfg))
+        k = 10
         fns, args = {}, {}
-        for name, bodies in variants.items():
-            prm = solver.make_params(bare.nu, bare.dt, bare.u_inf, bodies=bodies)
-            st = solver.init_state(cfg, w, bodies=bodies)
-            args[name] = (st, prm)
-            fns[name] = (lambda a=args[name]: step(*a))
+        for iters in (1, 2):
+            c = dataclasses.replace(cfg, penalization_iterations=iters)
+            run = jax.jit(solver.make_simulate(c, k, k, save_fields=False))
+            for name, bodies in variants.items():
+                if iters == 2 and not bodies:
+                    continue
+                prm = solver.make_params(bare.nu, bare.dt, bare.u_inf, bodies=bodies)
+                st = solver.init_state(cfg, w, bodies=bodies)
+                args[(name, iters)] = (st, prm)
+                fns[(name, iters)] = (lambda r=run, a=args[(name, iters)]: r(*a)[0].omega)
         t = _interleaved(fns, reps)
-        for name in variants:
-            rows.append({"resolution": res, "grid": list(grid.shape), "bodies": name, "step_ms": 1e3 * t[name],
-                         "overhead": t[name] / t["none"] - 1})
+        for (name, iters), v in t.items():
+            rows.append({"resolution": res, "grid": list(grid.shape), "bodies": name,
+                         "penalization_iterations": iters if name != "none" else 0, "step_ms": 1e3 * v / k,
+                         "overhead": v / t[("none", 1)] - 1})
     return {
         "name": "bodies", "device": _device(), "repeats": reps, "rows": rows,
-        "notes": ("One jitted make_step on the cylinder case's unbounded grid (RK2, M4', stencil), with and "
-                  "without bodies, interleaved samples; 'overhead' = step with bodies / step without - 1 "
-                  "(goal <= 0.25). A body costs one extra velocity solve (the penalization needs u before the "
-                  "RK stages), its level set, the penalized velocity, a finite-difference curl and the force "
-                  "sums."),
+        "notes": ("Steps inside one jitted make_simulate of 10 steps (lax.scan, as runs use it) on the cylinder "
+                  "case's unbounded grid (RK2, M4', stencil), with and without bodies, interleaved samples; "
+                  "'overhead' = step with bodies / step without - 1 (goal <= 0.25). A penalization update costs "
+                  "one velocity solve (it needs u before the RK stages), the level set, the penalized velocity, "
+                  "a finite-difference curl and the force sums; a fixed body's level set does not depend on t, "
+                  "so XLA computes it once per call, not per step."),
     }
 
 

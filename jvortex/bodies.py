@@ -71,7 +71,8 @@ class Fixed:
     angle: Any = 0.0
 
     def pose(self, t):
-        return _vec(self.position) + 0 * t, _scalar(self.angle) + 0 * t
+        # independent of t, so that jit hoists a fixed body's level set out of a time loop
+        return _vec(self.position), _scalar(self.angle)
 
 
 @_pytree

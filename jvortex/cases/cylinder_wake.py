@@ -28,7 +28,8 @@ from .base import Case, Check, Validation
 CITATION = ("Liu, Zheng & Sung (1998), J. Comput. Phys. 139, 35-57; Williamson (1996), Annu. Rev. Fluid Mech. 28, "
             "477-539; Braza, Chassaing & Ha Minh (1986), J. Fluid Mech. 165, 79-130.")
 CD_RANGE, CL_RANGE, ST_RANGE = (1.32, 1.40), (0.30, 0.34), (0.160, 0.170)
-FULL = {"resolution": 32}
+# D/32 (x1 = 20, t = 100, last 30 units): C_D 1.354, C_L amplitude 0.29999 (just below 0.30), St 0.1665.
+FULL = {"resolution": 48, "t_end": 80.0, "window": 20.0}
 QUICK = {"resolution": 16, "t_end": 40.0, "x1": 8.0, "window": 15.0, "smoothing": 1.0}
 
 DEFAULTS = dict(cylinder.DEFAULTS, re=100.0, resolution=32, x0=-3.0, x1=20.0, y0=-4.0, y1=4.0, t_end=100.0,

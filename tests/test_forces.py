@@ -30,3 +30,16 @@ def test_strouhal_recovers_frequency():
     assert jv.strouhal(t, lift, 1.0, 1.0) == pytest.approx(0.165, rel=1e-3)
     assert jv.strouhal(t, lift, 2.0, 1.0, t_min=50) == pytest.approx(0.33, rel=1e-3)
     assert np.isnan(jv.strouhal(t[:100], lift[:100], 1.0, 1.0))
+
+
+def test_morison_fit_recovers_coefficients():
+    from jvortex.cases.oscillating_cylinder import morison_fit
+
+    A, f = 0.8, 0.2
+    t = np.linspace(0, 20, 4001)
+    w = 2 * np.pi * f
+    U, dU = A * w * np.cos(w * t), -A * w**2 * np.sin(w * t)
+    force = -0.5 * 2.1 * np.abs(U) * U - (np.pi / 4) * 1.4 * dU
+    cd, ca = morison_fit(t, force, A, f, t_min=5.0)
+    assert cd == pytest.approx(2.1, rel=1e-9)
+    assert ca == pytest.approx(1.4, rel=1e-9)

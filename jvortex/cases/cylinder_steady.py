@@ -33,6 +33,7 @@ CITATION = (
 )
 CD_RANGE = (1.50, 1.60)
 LD_RANGE = (2.10, 2.35)
+# (source, C_D, L/D), as tabulated by Taira & Colonius (2007); drawn for context, the checks use the bands.
 PUBLISHED = [("Dennis & Chang 1970", 1.522, 2.345), ("Fornberg 1980", 1.498, 2.24),
              ("Linnick & Fasel 2005", 1.54, 2.28), ("Taira & Colonius 2007", 1.54, 2.30)]
 # Domain-size study (D/32, two penalization updates, t = 40-60; the outflow band removes the far wake):
@@ -95,15 +96,16 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
              "C_D": round(cd, 4), "C_D_spread_last": round(drift, 4), "L_over_D": round(ld, 3),
              "wall_time_s": round(hist["wall_time"], 1)}]
     fig, axes = figure(1, 2, figsize=(13, 4))
-    axes[0].plot(t, c_pen, label="jvortex (momentum exchange)")
-    axes[0].axhspan(*CD_RANGE, color="0.85", label="published range")
+    axes[0].plot(t[1:], c_pen[1:], label="jvortex (momentum exchange)")  # step 0: the start's sheet
+    axes[0].axhspan(*CD_RANGE, color="0.85", zorder=0, label="tolerance band")
     for name, c, _ in PUBLISHED:
         axes[0].axhline(c, ls=":", lw=0.8)
     axes[0].set(ylim=(1.0, 3.0), xlabel="t U/D", ylabel="C_D", title=f"cylinder Re 40, D/h = {p['resolution']}")
     axes[0].legend()
     axes[1].bar([n for n, _, _ in PUBLISHED] + ["jvortex"], [v for _, _, v in PUBLISHED] + [ld],
                 color=["0.6"] * len(PUBLISHED) + ["C0"])
-    axes[1].axhspan(*LD_RANGE, color="0.9")
+    axes[1].axhspan(*LD_RANGE, color="C1", alpha=0.2, zorder=0, label="tolerance band")
+    axes[1].legend(loc="lower right")
     axes[1].set(ylabel="L/D", title="recirculation length")
     axes[1].tick_params(axis="x", labelrotation=20)
     fig_path = save(fig, os.path.join(outdir, "cylinder-steady.png"))

@@ -21,9 +21,21 @@ from .grid import Grid
 from .operators import make_gradient
 from .poisson import make_velocity_solver
 
-__all__ = ["make_diagnostics", "DIAGNOSTICS", "impulse_force", "force_coefficients", "strouhal"]
+__all__ = ["make_diagnostics", "DIAGNOSTICS", "impulse", "impulse_force", "force_coefficients", "strouhal"]
 
 DIAGNOSTICS = ("circulation", "impulse", "enstrophy", "energy", "max_vorticity", "lagrangian_cfl")
+
+
+def impulse(grid: Grid, omega):
+    r"""The linear impulse :math:`I = \int x\times\omega\,dx` (2-D: :math:`(\int y\omega, -\int x\omega)`;
+    3-D: :math:`\tfrac12\int x\times\omega`) of a grid field, by the node sum."""
+    x = [jnp.asarray(m, omega.dtype) for m in grid.mesh()]
+    vol = grid.cell_volume
+    if grid.ndim == 2:
+        return jnp.stack([jnp.sum(x[1] * omega), -jnp.sum(x[0] * omega)]) * vol
+    cross = jnp.stack([x[1] * omega[2] - x[2] * omega[1], x[2] * omega[0] - x[0] * omega[2],
+                       x[0] * omega[1] - x[1] * omega[0]])
+    return 0.5 * jnp.sum(cross, axis=(1, 2, 3)) * vol
 
 
 def make_diagnostics(grid: Grid, velocity=None):
@@ -35,30 +47,22 @@ def make_diagnostics(grid: Grid, velocity=None):
     velocity = velocity or make_velocity_solver(grid)
     grad = make_gradient(grid)
     vol = grid.cell_volume
-    mesh = grid.mesh()
 
     def diagnostics(omega, dt):
-        dtype = omega.dtype
-        x = [jnp.asarray(m, dtype) for m in mesh]
         u = velocity(omega)
         if grid.ndim == 2:
             circ = jnp.sum(omega) * vol
-            impulse = jnp.stack([jnp.sum(x[1] * omega), -jnp.sum(x[0] * omega)]) * vol
             enstrophy = jnp.sum(omega**2) * vol
             maxw = jnp.max(jnp.abs(omega))
         else:
             circ = jnp.sum(omega, axis=(1, 2, 3)) * vol
-            cross = jnp.stack(
-                [x[1] * omega[2] - x[2] * omega[1], x[2] * omega[0] - x[0] * omega[2], x[0] * omega[1] - x[1] * omega[0]]
-            )
-            impulse = 0.5 * jnp.sum(cross, axis=(1, 2, 3)) * vol
             enstrophy = jnp.sum(omega**2) * vol
             maxw = jnp.sqrt(jnp.max(jnp.sum(omega**2, axis=0)))  # sqrt outside: no 0 * inf in the gradient
         energy = 0.5 * jnp.sum(u**2) * vol
         lcfl = dt * jnp.max(jnp.abs(grad(u)))
         return {
             "circulation": circ,
-            "impulse": impulse,
+            "impulse": impulse(grid, omega),
             "enstrophy": enstrophy,
             "energy": energy,
             "max_vorticity": maxw,

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .diagnostics import make_diagnostics
+from .diagnostics import impulse, make_diagnostics
 from .grid import Grid
 from .kernels import get_kernel
 from .operators import make_diffusion, make_gradient
@@ -337,16 +337,6 @@ def _operators(config: Config):
     return velocity, remesher, make_diffusion(grid), make_gradient(grid)
 
 
-def _impulse(grid, omega, x):
-    """The linear impulse of ``omega`` (see :mod:`jvortex.diagnostics`)."""
-    vol = grid.cell_volume
-    if grid.ndim == 2:
-        return jnp.stack([jnp.sum(x[1] * omega), -jnp.sum(x[0] * omega)]) * vol
-    cross = jnp.stack([x[1] * omega[2] - x[2] * omega[1], x[2] * omega[0] - x[0] * omega[2],
-                       x[0] * omega[1] - x[1] * omega[0]])
-    return 0.5 * jnp.sum(cross, axis=(1, 2, 3)) * vol
-
-
 def make_step(config: Config):
     """Return the pure ``step(state, params) -> state`` for ``config``."""
     grid = config.grid
@@ -355,7 +345,6 @@ def make_step(config: Config):
     stencil = config.remesh == "stencil"
     penalize = make_penalization(grid, config.smoothing, config.mask_shift)
     mask = damping_mask(grid, config.damping_width)
-    mesh = grid.mesh()
 
     def field_rates(omega, u_inf):
         u = velocity(omega)
@@ -404,9 +393,8 @@ def make_step(config: Config):
         omega = diffuse(rm.remesh(q, disp), half_nu_dt)
         sink = state.impulse_sink
         if mask is not None:
-            x = [jnp.asarray(m, omega.dtype) for m in mesh]
             damped = omega * jnp.asarray(mask, omega.dtype)
-            sink = sink + _impulse(grid, omega - damped, x)
+            sink = sink + impulse(grid, omega - damped)
             omega = damped
         # non-finite positions would be dropped silently by index-based remeshing: propagate them
         omega = jnp.where(jnp.isfinite(jnp.sum(disp)), omega, jnp.nan)
@@ -460,14 +448,11 @@ def make_simulate(config: Config, n_steps: int, save_every: int | None = None, *
     velocity = _operators(config)[0]
     diagnostics = make_diagnostics(config.grid, velocity)
 
-    mesh = config.grid.mesh()
-
     def segment(state, params):
         def body(s, _):
             s = step(s, params)
-            x = [jnp.asarray(m, s.omega.dtype) for m in mesh]
             record = {"t": s.t, "force": s.forces, "torque": s.torques,
-                      "impulse": _impulse(config.grid, s.omega, x) + s.impulse_sink}
+                      "impulse": impulse(config.grid, s.omega) + s.impulse_sink}
             return s, record
 
         return jax.lax.scan(body, state, None, length=save_every)

@@ -86,7 +86,7 @@ def test_step_forces_match_vortical_impulse():
     h = traj.history
     t = np.asarray(h["t"])
     I = np.asarray(h["impulse"])
-    I0 = np.asarray(solver._impulse(grid, st.omega, [jnp.asarray(m) for m in grid.mesh()]))
+    I0 = np.asarray(jv.diagnostics.impulse(grid, st.omega))
     tm, f_imp = jv.impulse_force(np.concatenate([[0.0], t]), np.concatenate([I0[None], I]))
     f_pen = np.asarray(h["force"])[:, 0, 0]
     # the penalization force of step n (at t^n) drives the impulse change of that step
@@ -101,7 +101,7 @@ def test_outflow_damping_records_removed_impulse():
     p = jv.make_params(0.001, 0.01)
     st = jv.init_state(cfg, jnp.asarray(w))
     new = jax.jit(jv.make_step(cfg))(st, p)
-    I = lambda s: np.asarray(solver._impulse(grid, s.omega, [jnp.asarray(X), jnp.asarray(Y)]))  # noqa: E731
+    I = lambda s: np.asarray(jv.diagnostics.impulse(grid, s.omega))  # noqa: E731
     assert float(jnp.sum(jnp.abs(new.omega))) < float(jnp.sum(jnp.abs(st.omega)))
     np.testing.assert_allclose(I(new) + np.asarray(new.impulse_sink), I(st), rtol=1e-6, atol=1e-9)
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from .. import solver
 from ..bodies import Body, Fixed, Oscillating
-from ..diagnostics import force_coefficients, impulse_force
+from ..diagnostics import force_coefficients, impulse, impulse_force
 from ..grid import Grid
 from ..shapes import Circle
 from .base import Setup, steps_for
@@ -108,6 +108,4 @@ def drag_history(series, dt, impulse0, u_ref=1.0, diameter=1.0):
 
 def initial_impulse(setup):
     """The impulse of ``setup.state`` (for :func:`drag_history`)."""
-    grid = setup.config.grid
-    return np.asarray(solver._impulse(grid, setup.state.omega, [jnp.asarray(m, setup.state.omega.dtype)
-                                                               for m in grid.mesh()]))
+    return np.asarray(impulse(setup.config.grid, setup.state.omega))

@@ -18,11 +18,13 @@ from .penalization import make_penalization
 from .poisson import make_velocity_solver
 from .remesh import Remesher, make_remesher
 from .solver import (
+    Checkpointing,
     Config,
     Params,
     State,
     Trajectory,
     check_bodies,
+    checkpoint_plan,
     dt_limits,
     enforce_bodies,
     init_state,
@@ -78,6 +80,8 @@ __all__ = [
     "make_penalization",
     "make_remesher",
     "make_simulate",
+    "Checkpointing",
+    "checkpoint_plan",
     "make_step",
     "make_velocity_solver",
     "shapes",

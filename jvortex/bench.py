@@ -384,22 +384,52 @@ def ensemble(quick: bool = False) -> dict:
     B members (16 at 128^2; quick: 4 at 64^2) of a fixed cylinder in a unit
     stream on the unbounded box [-2, 2]^2 (default Config: RK2, M4', stencil),
     each with its own Reynolds number (100 to 1000) and radius (0.4 to 0.55),
-    10 steps of dt = h/2 in one ``make_simulate``. Variants, interleaved:
-    ``loop`` (each member's jitted run, dispatched in turn, one block at the
-    end), ``vmap`` (``make_ensemble``: one vmap of all members) and
-    ``make_ensemble(batch_size=k)`` (``lax.map`` over chunks of k members).
+    10 steps of dt = h/2 in one ``make_simulate``. Variants, interleaved, in
+    one process whose host is split into D = ``os.cpu_count()`` (at least 2)
+    CPU devices (``jax_num_cpu_devices``; the measurement runs in a fresh
+    subprocess so that the flag can be set before JAX starts):
+
+    * ``loop``: each member's jitted run on device 0, dispatched in turn;
+    * ``vmap``: ``make_ensemble`` on device 0, one vmap of all members;
+    * ``batch_size=k``: ``make_ensemble(batch_size=k)``, ``lax.map`` over chunks of k members;
+    * ``mesh`` / ``mesh, batch_size=k``: the same with ``mesh=`` over the D
+      devices (``jax.shard_map``), i.e. all the host's cores.
+
     Rows::
 
-        {"variant", "batch_size", "n", "members", "steps", "call_s" (median, all members), "member_step_ms",
-         "speedup_vs_loop" (loop / this, goal >= 1.5 for vmap), "max_abs_diff_vs_loop" (final vorticity),
+        {"variant", "batch_size", "devices", "n", "members", "steps", "call_s" (median, all members),
+         "member_step_ms", "speedup_vs_loop" (loop / this, goal >= 1.5), "max_abs_diff_vs_loop" (final vorticity),
          "temp_mb" (XLA's temporary buffers of the compiled call; loop: one member's)}
     """
+    import json as _json
+    import os
+    import subprocess
+    import sys
+
+    n_dev = max(2, os.cpu_count() or 1)
+    code = ("import jax, json; jax.config.update('jax_num_cpu_devices', %d); from jvortex import bench; "
+            "print('JVORTEX-RESULT ' + json.dumps(bench._ensemble_measure(%r), default=float))" % (n_dev, bool(quick)))
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.pop("XLA_FLAGS", None)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("JVORTEX-RESULT ")]
+    if proc.returncode or not line:
+        raise RuntimeError(f"bench ensemble: the measuring subprocess failed (exit {proc.returncode}):\n"
+                           f"{proc.stderr[-4000:]}")
+    return _json.loads(line[-1][len("JVORTEX-RESULT "):])
+
+
+def _ensemble_measure(quick: bool) -> dict:
+    """The measurement of :func:`ensemble`, in a process with several CPU devices."""
     from . import ensemble as ens
     from .bodies import Body, Fixed
     from .shapes import Circle
 
     reps = _repeats(quick)
-    n, b, chunks = (64, 4, (2,)) if quick else (128, 16, (1, 2, 4, 8))
+    devices = jax.devices()
+    n_dev = len(devices)
+    n, b, chunks = (64, 4, (1,)) if quick else (128, 16, (1, 2, 4))
+    b = n_dev * math.ceil(b / n_dev)
     k = 10
     grid = Grid((n, n), (-2.0, -2.0), (2.0, 2.0), "unbounded")
     cfg = solver.Config(grid)
@@ -412,28 +442,35 @@ def ensemble(quick: bool = False) -> dict:
     slist = [solver.init_state(cfg, w0, bodies=p.bodies) for p in plist]
     S, P = ens.stack_states(slist), ens.stack_params(plist)
     single = jax.jit(solver.make_simulate(cfg, k, k, save_fields=False))
-    runs = {(f"batch_size={c}", c): ens.make_ensemble(cfg, k, k, save_fields=False, batch_size=c) for c in chunks}
-    runs = {("vmap", None): ens.make_ensemble(cfg, k, k, save_fields=False), **runs}
-    fns = {("loop", None): lambda: [single(s, p)[0].omega for s, p in zip(slist, plist)]}
+    mesh = jax.make_mesh((n_dev,), ("members",))
+    runs = {("vmap", None, 1): ens.make_ensemble(cfg, k, k, save_fields=False)}
+    runs.update({(f"batch_size={c}", c, 1): ens.make_ensemble(cfg, k, k, save_fields=False, batch_size=c)
+                 for c in chunks})
+    runs[("mesh", None, n_dev)] = ens.make_ensemble(cfg, k, k, save_fields=False, mesh=mesh)
+    runs.update({(f"mesh, batch_size={c}", c, n_dev): ens.make_ensemble(cfg, k, k, save_fields=False, mesh=mesh,
+                                                                      batch_size=c) for c in chunks})
+    fns = {("loop", None, 1): lambda: [single(s, p)[0].omega for s, p in zip(slist, plist)]}
     fns.update({key: (lambda r=r: r(S, P)[0].omega) for key, r in runs.items()})
-    ref = np.stack([np.asarray(o) for o in fns[("loop", None)]()])
-    temp = {("loop", None): single.lower(slist[0], plist[0]).compile().memory_analysis()}
+    ref = np.stack([np.asarray(o) for o in fns[("loop", None, 1)]()])
+    temp = {("loop", None, 1): single.lower(slist[0], plist[0]).compile().memory_analysis()}
     temp.update({key: r.lower(S, P).compile().memory_analysis() for key, r in runs.items()})
     t = _interleaved(fns, reps)
     rows = []
     for key, v in t.items():
         m = temp[key]
-        rows.append({"variant": key[0], "batch_size": key[1], "n": n, "members": b, "steps": k, "call_s": v,
-                     "member_step_ms": 1e3 * v / (b * k), "speedup_vs_loop": t[("loop", None)] / v,
+        rows.append({"variant": key[0], "batch_size": key[1], "devices": key[2], "n": n, "members": b, "steps": k,
+                     "call_s": v, "member_step_ms": 1e3 * v / (b * k), "speedup_vs_loop": t[("loop", None, 1)] / v,
                      "max_abs_diff_vs_loop": float(np.max(np.abs(np.asarray(fns[key]()) - ref))),
                      "temp_mb": None if m is None else m.temp_size_in_bytes / 2**20})
     return {
         "name": "ensemble", "device": _device(), "repeats": reps, "rows": rows,
         "notes": (f"{b} members, {n}^2 unbounded grid, fixed cylinder (radius 0.4..0.55, Re 100..1000, lambda 1e8), "
-                  f"{k} steps per call, float32, interleaved samples, median. loop = a Python loop over the members' "
-                  "jitted single runs; vmap = jvortex.ensemble.make_ensemble (one vmap); batch_size=k = lax.map over "
-                  "chunks of k vmapped members. Goal: vmap >= 1.5x the loop on 2 CPU cores. temp_mb: XLA's "
-                  "temporary buffers of the compiled call (the working set grows with the members vmapped at once)."),
+                  f"{k} steps per call, float32, interleaved samples, median, one process with the host split into "
+                  f"{n_dev} CPU devices (jax_num_cpu_devices). loop = a Python loop over the members' jitted single "
+                  "runs (device 0); vmap = jvortex.ensemble.make_ensemble (one vmap, device 0); batch_size=k = "
+                  "lax.map over chunks of k vmapped members; mesh = the same call with mesh= over all the CPU "
+                  "devices (jax.shard_map). Goal: >= 1.5x the loop on 2 CPU cores. temp_mb: XLA's temporary "
+                  "buffers of the compiled call."),
     }
 
 

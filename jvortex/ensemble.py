@@ -371,8 +371,11 @@ def make_ensemble(config: Config, n_steps: int, save_every: int | None = None, *
         ``vmap``. An integer k: ``jax.lax.map(..., batch_size=k)``, a
         sequential loop over chunks of k members, each chunk one ``vmap``
         (the last one may be smaller). Same results; the working set is k
-        members instead of B, which on a CPU keeps it in cache (see
-        ``jvortex bench ensemble``) and on any device bounds the memory.
+        members instead of B, which on a CPU keeps it in cache and on any
+        device bounds the memory. On a CPU host the fastest form is
+        ``mesh=`` over ``jax_num_cpu_devices`` devices with ``batch_size=1``
+        (1.9x a loop over the members on 2 cores; a plain vmap is 0.7x:
+        ``jvortex bench ensemble``).
       mesh: ``None`` for one device, or a :class:`jax.sharding.Mesh`: the
         member axis is then split over its ``axis_name`` axis with
         ``jax.shard_map`` (each device vmaps its share; shared inputs are
@@ -440,7 +443,9 @@ def make_ensemble(config: Config, n_steps: int, save_every: int | None = None, *
                              "smaller mesh")
         specs = jax.tree_util.tree_map(lambda a: jax.P() if a is None else jax.P(axis_name), axes,
                                        is_leaf=lambda a: a is None)
-        sharded = jax.shard_map(mapped, mesh=mesh, in_specs=specs, out_specs=jax.P(axis_name))
+        # check_vma=False: lax.map (batch_size) carries a replicated zero accumulator into a scan whose
+        # output varies over the members, which the vma type check refuses although every device owns its shard
+        sharded = jax.shard_map(mapped, mesh=mesh, in_specs=specs, out_specs=jax.P(axis_name), check_vma=False)
         return sharded(states, params)
 
     return jax.jit(run) if jit else run

@@ -197,6 +197,9 @@ diff = max(float(np.max(np.abs(np.asarray(a, float) - np.asarray(b, float)), ini
 chunked = ens.make_ensemble(cfg, 2, 1, in_axes=axes, batch_size=3)(states, params)   # lax.map: chunks 3, 3, 2
 diff_chunked = max(float(np.max(np.abs(np.asarray(a, float) - np.asarray(b, float)), initial=0.0))
                    for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(chunked)))
+both = ens.make_ensemble(cfg, 2, 1, in_axes=axes, mesh=mesh, batch_size=1)(states, params)  # shard_map of lax.map
+diff_both = max(float(np.max(np.abs(np.asarray(a, float) - np.asarray(b, float)), initial=0.0))
+                for a, b in zip(jax.tree.leaves(ref), jax.tree.leaves(both)))
 scale = float(jnp.max(jnp.abs(ref[0].omega)))
 spread = float(jnp.max(jnp.abs(ref[0].omega[0] - ref[0].omega[7])))
 try:
@@ -205,13 +208,13 @@ try:
     error = None
 except ValueError as e:
     error = str(e)
-print(json.dumps({"diff": diff, "diff_chunked": diff_chunked, "scale": scale, "spread": spread,
+print(json.dumps({"diff": diff, "diff_chunked": diff_chunked, "diff_both": diff_both, "scale": scale, "spread": spread,
                   "devices": len(out[0].omega.sharding.device_set), "error": error}))
 """
 
 
 def test_sharded_run_on_4_cpu_devices_equals_vmap_run():
-    """shard_map over 4 virtual CPU devices (a fresh process: the flag must precede jax's start) and batch_size."""
+    """shard_map over 4 virtual CPU devices (a fresh process: the flag must precede jax's start), batch_size, both."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu",
                PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = subprocess.run([sys.executable, "-c", SHARDED], capture_output=True, text=True, env=env, cwd=ROOT,
@@ -222,4 +225,5 @@ def test_sharded_run_on_4_cpu_devices_equals_vmap_run():
     assert res["spread"] > 1e-2 * res["scale"]  # the members differ
     assert res["diff"] <= 1e-12 * res["scale"], res
     assert res["diff_chunked"] <= 1e-12 * res["scale"], res  # make_ensemble(batch_size=3): the same members
+    assert res["diff_both"] <= 1e-12 * res["scale"], res  # mesh= and batch_size= together
     assert res["error"] is not None and "B=6" in res["error"] and "4 devices" in res["error"], res

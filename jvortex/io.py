@@ -1,81 +1,236 @@
-"""HDF5 output (host side, outside the jitted step).
+r"""Run files: HDF5 output that survives a crash, its XDMF companion for ParaView, and the reader.
 
-Layout of a run file written by :class:`RunWriter`::
+A run writes ``results.h5`` (h5py, HDF5 single-writer/multiple-reader mode)
+and ``results.xmf`` beside it. Layout (format version :data:`LAYOUT_VERSION`)::
 
-    /t                      (n_saves,)          simulated time of each save
-    /step                   (n_saves,)          step index of each save
-    /omega                  (n_saves, *omega)   vorticity snapshots (chunked, gzip)
-    /diagnostics/<name>     (n_saves, ...)      see jvortex.diagnostics.DIAGNOSTICS
-    /series/<name>          (n_steps, ...)      every step: t, force, torque (per body), impulse
-    attrs: config (JSON of the case parameters and the grid), case, jvortex_version
+    /grid/x, /grid/y[, /grid/z]       node coordinates of each axis
+    /t                (n_saves,)      simulated time of each snapshot
+    /step             (n_saves,)      step index of each snapshot
+    /omega            (n_saves, ny, nx)            2-D vorticity, chunked (one snapshot), gzip
+                      (n_saves, 3, nz, ny, nx)     3-D vorticity components
+    /velocity         (n_saves, d, [nz,] ny, nx)   velocity components (``output.velocity = true``)
+    /diagnostics/<k>  (n_saves, ...)  jvortex.diagnostics at each snapshot (energy, enstrophy, CFL, ...)
+    /series/t         (n_steps,)      time after every step
+    /series/impulse   (n_steps, d)    the vortical impulse (with what outflow damping removed)
+    /bodies/<i>/<k>   (n_steps, ...)  body i after every step: position, angle, velocity,
+                                      angular_velocity, force, torque (force and torque at t - dt)
+    /state/<leaf>     (n_chunks, ...) the solver state at the end of each chunk, all but omega
+                                      (which is /omega's last row): what ``--resume`` restarts from
+    /chunks           (n_chunks, 2)   commit marker: (saves, steps) written once the chunk is complete
+    attrs: run (JSON: the resolved run configuration, see jvortex.runfile), config (JSON: grid, kernel,
+           scheme, dt, ...), case, jvortex_version, layout_version
 
-Every append is flushed, so a run that fails or is killed leaves a readable
-file with every completed chunk.
+Fields are stored with x varying fastest (the axes reversed from jvortex's
+``(x, y[, z])`` order), as XDMF and ParaView read them; :func:`load` turns
+them back to jvortex's order.
+
+**Crash safety.** All datasets are created before the first chunk, then the
+file switches to SWMR mode, in which HDF5 orders its metadata writes so that
+the file on disk is always consistent. Each chunk extends every dataset and
+appends its row to ``/chunks`` last, then flushes. A run killed at any
+moment (even by ``SIGKILL``) leaves a file in which the rows counted by
+``/chunks`` are complete; :func:`load` reads exactly those. A file whose
+writer died is still marked "open for writing", so plain HDF5 readers
+(ParaView) refuse it until :func:`repair` (``jvortex repair FILE``, also
+done by ``jvortex run --resume``) rewrites it as a clean file.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import xml.etree.ElementTree as ET
 
 import h5py
 import numpy as np
 
-__all__ = ["RunWriter", "load"]
+__all__ = ["LAYOUT_VERSION", "RunWriter", "load", "open_run", "repair", "read_state", "write_xdmf", "is_clean"]
+
+LAYOUT_VERSION = 2
+
+#: the per-body series and where they go: ``/bodies/<i>/<name>``
+BODY_SERIES = ("position", "angle", "velocity", "angular_velocity", "force", "torque")
+
+
+def _field_names(ndim: int, name: str, components: int | None) -> list[str]:
+    if components is None:
+        return [name]
+    return [f"{name}_{'xyz'[c]}" for c in range(components)]
+
+
+def to_file_order(a, ndim: int):
+    """Reverse the last ``ndim`` (spatial) axes: jvortex's ``(..., x, y[, z])`` to the file's ``(..., [z,] y, x)``."""
+    a = np.asarray(a)
+    axes = list(range(a.ndim - ndim)) + list(range(a.ndim - 1, a.ndim - ndim - 1, -1))
+    return np.transpose(a, axes)
+
+
+from_file_order = to_file_order  # the reversal is its own inverse
+
+
+def open_run(path: str):
+    """Open a run file for reading, also one whose writer was killed (HDF5 SWMR read)."""
+    if not os.path.exists(path):
+        raise ValueError(f"path={path!r}: no such run file")
+    try:
+        return h5py.File(path, "r")
+    except OSError:
+        try:
+            return h5py.File(path, "r", swmr=True)
+        except OSError as e:
+            raise ValueError(f"path={path!r}: not a readable jvortex run file ({e})") from None
+
+
+def is_clean(path: str) -> bool:
+    """Whether a plain HDF5 reader (ParaView, h5py without SWMR) can open ``path``."""
+    try:
+        with h5py.File(path, "r"):
+            return True
+    except OSError:
+        return False
+
+
+def _counts(f) -> tuple[int, int, int]:
+    """``(chunks, saves, steps)`` completed according to the commit marker ``/chunks``."""
+    c = f["chunks"][...] if "chunks" in f else np.zeros((0, 2), np.int64)
+    if c.shape[0] == 0:
+        return 0, 0, 0
+    return int(c.shape[0]), int(c[-1, 0]), int(c[-1, 1])
+
+
+def _kind(name: str) -> str:
+    """Which counter a dataset's first axis follows: ``saves``, ``steps``, ``chunks`` or ``fixed``."""
+    top = name.split("/")[0]
+    if top in ("t", "step", "omega", "velocity", "diagnostics"):
+        return "saves"
+    if top in ("series", "bodies"):
+        return "steps"
+    if top in ("state", "chunks"):
+        return "chunks"
+    return "fixed"
+
+
+def _datasets(f) -> list[str]:
+    names = []
+    f.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+    return names
 
 
 class RunWriter:
-    """Append-only writer of a run's snapshots and diagnostics."""
+    """Append-only, crash-safe writer of one run (the layout in :mod:`jvortex.io`).
 
-    def __init__(self, path: str, omega_shape, attrs: dict, dtype=np.float32, force: bool = True):
-        if os.path.exists(path) and not force:
-            raise ValueError(f"out={path!r}: exists; pass --force to overwrite")
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    Args:
+      path: the ``.h5`` file; an ``.xmf`` file is written beside it after every chunk.
+      grid: the :class:`~jvortex.grid.Grid` (its node coordinates go to ``/grid``).
+      spec: ``{dataset name: (row shape, dtype)}`` for every dataset that
+        grows (names as in the layout, fields in jvortex's axis order); made
+        by :func:`jvortex.runner.output_spec`.
+      attrs: file attributes (dicts and lists are stored as JSON).
+      force: overwrite an existing file.
+      resume: open the existing file instead, drop any rows beyond the last
+        complete chunk and go on appending (repairing it first if its writer
+        was killed).
+
+    Raises:
+      ValueError: ``path`` exists and neither ``force`` nor ``resume``; or it
+        cannot be created (the directory is not writable), naming the path.
+    """
+
+    def __init__(self, path: str, grid, spec: dict, attrs: dict | None = None, *, force: bool = False,
+                 resume: bool = False):
         self.path = path
-        self.f = h5py.File(path, "w")
-        self.f.create_dataset("t", (0,), maxshape=(None,), dtype="f8")
-        self.f.create_dataset("step", (0,), maxshape=(None,), dtype="i8")
-        self.f.create_dataset(
-            "omega", (0,) + tuple(omega_shape), maxshape=(None,) + tuple(omega_shape), dtype=dtype,
-            chunks=(1,) + tuple(omega_shape), compression="gzip", compression_opts=4,
-        )
-        self.f.create_group("diagnostics")
-        self.f.create_group("series")
-        for k, v in attrs.items():
-            self.f.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=str)
+        self.grid = grid
+        self.spec = {k: (tuple(s), np.dtype(d)) for k, (s, d) in spec.items()}
+        self.f = None
+        if resume:
+            if not os.path.exists(path):
+                raise ValueError(f"resume: {path!r} does not exist")
+            repair(path)
+            f = h5py.File(path, "a", libver="latest")
+            n_chunks, n_saves, n_steps = _counts(f)
+            counts = {"saves": n_saves, "steps": n_steps, "chunks": n_chunks}
+            for name in _datasets(f):
+                kind = _kind(name)
+                if kind != "fixed" and f[name].shape[0] > counts[kind]:
+                    f[name].resize(counts[kind], axis=0)  # a chunk cut off mid-write
+            missing = sorted(set(self.spec) - set(_datasets(f)))
+            if missing:
+                f.close()
+                raise ValueError(f"resume: {path!r} lacks the datasets {missing} that this run writes")
+            self.f = f
+        else:
+            if os.path.exists(path) and not force:
+                raise ValueError(f"out={path!r}: exists; pass --force to overwrite it or --resume to continue it")
+            try:
+                os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+                f = h5py.File(path, "w", libver="latest")
+            except OSError as e:
+                raise ValueError(f"out={path!r}: cannot be written ({e.strerror or e})") from None
+            for i, x in enumerate(grid.axes()):
+                f.create_dataset(f"grid/{'xyz'[i]}", data=np.asarray(x, "f8"))
+            for name, (shape, dtype) in self.spec.items():
+                fshape = self._file_shape(name, shape)
+                chunks = (1,) + fshape if name in ("omega", "velocity") else None
+                f.create_dataset(name, (0,) + fshape, maxshape=(None,) + fshape, dtype=dtype, chunks=chunks or True,
+                                 compression="gzip" if chunks else None, compression_opts=4 if chunks else None)
+            f.create_dataset("chunks", (0, 2), maxshape=(None, 2), dtype="i8", chunks=(256, 2))
+            attrs = dict(attrs or {})
+            attrs.setdefault("layout_version", LAYOUT_VERSION)
+            for k, v in attrs.items():
+                f.attrs[k] = v if isinstance(v, (str, int, float, np.integer, np.floating)) else json.dumps(v, default=str)
+            self.f = f
+        self.f.swmr_mode = True
         self.f.flush()
+        self._xdmf()
 
-    def append(self, t, step, omega, diagnostics: dict):
-        t = np.atleast_1d(np.asarray(t, "f8"))
-        n0 = self.f["t"].shape[0]
-        n1 = n0 + t.shape[0]
-        for name, data in (("t", t), ("step", np.atleast_1d(np.asarray(step, "i8"))), ("omega", np.asarray(omega))):
+    def _file_shape(self, name, shape):
+        return tuple(to_file_order(np.empty(shape, np.int8), self.grid.ndim).shape) if name in ("omega", "velocity") \
+            else tuple(shape)
+
+    @property
+    def counts(self) -> tuple[int, int, int]:
+        """``(chunks, saves, steps)`` written so far."""
+        return _counts(self.f)
+
+    def append(self, rows: dict):
+        """Append one chunk: ``rows`` maps every dataset of ``spec`` to its new rows (leading axis).
+
+        Saves, steps and state rows are extended first and the commit row
+        ``(saves, steps)`` of ``/chunks`` last, then the file is flushed and
+        the XDMF rewritten; a process killed in between leaves the chunk
+        uncounted.
+        """
+        missing = set(self.spec) - set(rows)
+        extra = set(rows) - set(self.spec)
+        if missing or extra:
+            raise ValueError(f"rows: missing {sorted(missing)}, unexpected {sorted(extra)}")
+        n_chunks, n_saves, n_steps = self.counts
+        base = {"saves": n_saves, "steps": n_steps, "chunks": n_chunks}
+        added = {}
+        for name, value in rows.items():
+            v = np.asarray(value)
+            if name in ("omega", "velocity"):
+                v = to_file_order(v, self.grid.ndim)
             ds = self.f[name]
-            ds.resize(n1, axis=0)
-            ds[n0:n1] = data
-        g = self.f["diagnostics"]
-        for k, v in diagnostics.items():
-            v = np.asarray(v, "f8")
-            if k not in g:
-                g.create_dataset(k, (0,) + v.shape[1:], maxshape=(None,) + v.shape[1:], dtype="f8")
-            g[k].resize(n1, axis=0)
-            g[k][n0:n1] = v
+            if v.shape[1:] != ds.shape[1:]:
+                raise ValueError(f"rows[{name!r}]: row shape {v.shape[1:]}, the file's is {ds.shape[1:]}")
+            kind = _kind(name)
+            n0 = base[kind]
+            if added.setdefault(kind, v.shape[0]) != v.shape[0]:
+                raise ValueError(f"rows[{name!r}]: {v.shape[0]} rows, other {kind} datasets got {added[kind]}")
+            ds.resize(n0 + v.shape[0], axis=0)
+            ds[n0:] = v
+        c = self.f["chunks"]
+        c.resize(n_chunks + 1, axis=0)
+        c[n_chunks] = (n_saves + added.get("saves", 0), n_steps + added.get("steps", 0))
         self.f.flush()
+        self._xdmf()
 
-    def append_series(self, series: dict):
-        """Append per-step series (``Trajectory.history``: leading axis = step) under ``/series``."""
-        g = self.f["series"]
-        for k, v in series.items():
-            v = np.asarray(v, "f8")
-            if k not in g:
-                g.create_dataset(k, (0,) + v.shape[1:], maxshape=(None,) + v.shape[1:], dtype="f8")
-            n0 = g[k].shape[0]
-            g[k].resize(n0 + v.shape[0], axis=0)
-            g[k][n0:] = v
-        self.f.flush()
+    def _xdmf(self):
+        write_xdmf(self.path, f=self.f)
 
     def close(self):
-        if self.f:
+        if self.f is not None:
             self.f.close()
             self.f = None
 
@@ -86,17 +241,201 @@ class RunWriter:
         self.close()
 
 
-def load(path: str) -> dict:
-    """Read a run file into numpy arrays: ``{"t", "step", "omega", "diagnostics": {...}, "series": {...}, "attrs": {...}}``."""
-    with h5py.File(path, "r") as f:
-        out = {k: f[k][...] for k in ("t", "step", "omega")}
-        out["diagnostics"] = {k: f["diagnostics"][k][...] for k in f["diagnostics"]}
-        out["series"] = {k: f["series"][k][...] for k in f["series"]} if "series" in f else {}
-        attrs = {}
-        for k, v in f.attrs.items():
+# ----------------------------------------------------------------- reading
+def _attrs(f) -> dict:
+    out = {}
+    for k, v in f.attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode()
+        if isinstance(v, str):
             try:
-                attrs[k] = json.loads(v)
-            except (TypeError, ValueError):
-                attrs[k] = v
-        out["attrs"] = attrs
+                v = json.loads(v)
+            except ValueError:
+                pass
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[k] = v
     return out
+
+
+def load(path: str) -> dict:
+    """Read a run file into numpy arrays, in jvortex's axis order.
+
+    Returns a dict with ``t``, ``step``, ``omega`` (``(n_saves, nx, ny)`` in
+    2-D, ``(n_saves, 3, nx, ny, nz)`` in 3-D), ``velocity`` (or ``None``),
+    ``grid`` (the node coordinates per axis), ``diagnostics`` (name -> array
+    over saves), ``series`` (name -> array over steps; the body quantities
+    stacked over bodies, e.g. ``force`` ``(n_steps, n_bodies, d)``, as
+    ``Trajectory.history``), ``bodies`` (one dict per body), ``attrs`` (the
+    run configuration parsed from JSON) and ``complete_chunks``. Only the rows
+    of completed chunks are returned, so a file from a killed run reads as
+    the run up to its last complete chunk.
+    """
+    with open_run(path) as f:
+        n_chunks, n_saves, n_steps = _counts(f)
+        lim = {"saves": n_saves, "steps": n_steps, "chunks": n_chunks}
+
+        def read(name):
+            ds = f[name]
+            kind = _kind(name)
+            return ds[...] if kind == "fixed" else ds[: lim[kind]]
+
+        ndim = len(f["grid"])
+        out = {"t": read("t"), "step": read("step"), "omega": from_file_order(read("omega"), ndim),
+               "velocity": from_file_order(read("velocity"), ndim) if "velocity" in f else None,
+               "grid": [f["grid"][a][...] for a in "xyz"[:ndim]],
+               "diagnostics": {k: read(f"diagnostics/{k}") for k in f.get("diagnostics", {})},
+               "complete_chunks": n_chunks}
+        series = {k: read(f"series/{k}") for k in f.get("series", {})}
+        bodies = [{k: read(f"bodies/{i}/{k}") for k in f[f"bodies/{i}"]}
+                  for i in sorted(f.get("bodies", {}), key=int)]
+        for k in BODY_SERIES:
+            if bodies and all(k in b for b in bodies):
+                series[k] = np.stack([b[k] for b in bodies], axis=1)
+        out["series"], out["bodies"], out["attrs"] = series, bodies, _attrs(f)
+    return out
+
+
+def read_state(path: str, template):
+    """The solver state at the end of the last complete chunk, shaped like ``template`` (a State).
+
+    ``omega`` comes from the last snapshot, every other leaf from ``/state``;
+    the values are cast to the template's dtypes (they were written in them,
+    so the state is bit-identical to the one the run had).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    with open_run(path) as f:
+        n_chunks, n_saves, _ = _counts(f)
+        if n_chunks == 0:
+            return None
+        ndim = len(f["grid"])
+        leaves = []
+        for key, leaf in jax.tree_util.tree_flatten_with_path(template)[0]:
+            name = state_leaf_name(key)
+            if name == "omega":
+                v = from_file_order(f["omega"][n_saves - 1], ndim)
+            else:
+                if f"state/{name}" not in f:
+                    raise ValueError(f"path={path!r}: has no /state/{name}; it was written by another configuration")
+                v = f[f"state/{name}"][n_chunks - 1]
+            if v.shape != np.shape(leaf):
+                raise ValueError(f"path={path!r}: state leaf {name!r} has shape {v.shape}, this run's has "
+                                 f"{np.shape(leaf)}")
+            leaves.append(jnp.asarray(v, dtype=leaf.dtype))
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), leaves)
+
+
+def state_leaf_name(key_path) -> str:
+    """``/state`` dataset name of a State leaf from its key path, e.g. ``kinematics.position``."""
+    import jax
+
+    return jax.tree_util.keystr(key_path).lstrip(".").replace("[", ".").replace("]", "").replace("'", "")
+
+
+def repair(path: str) -> bool:
+    """Rewrite a file whose writer was killed as a clean HDF5 file with its complete chunks.
+
+    A file left open by a killed SWMR writer opens only in SWMR read mode;
+    ParaView and plain h5py refuse it. This copies every dataset, cut to the
+    completed chunks, and the attributes into a new file and renames it over
+    the old one (atomic). Returns ``True`` if the file needed it, ``False``
+    if it was already clean.
+    """
+    if is_clean(path):
+        return False
+    tmp = path + ".repair.tmp"
+    with open_run(path) as src, h5py.File(tmp, "w", libver="latest") as dst:
+        n_chunks, n_saves, n_steps = _counts(src)
+        lim = {"saves": n_saves, "steps": n_steps, "chunks": n_chunks}
+        for name in _datasets(src):
+            ds = src[name]
+            kind = _kind(name)
+            data = ds[...] if kind == "fixed" else ds[: lim[kind]]
+            kw = {}
+            if kind != "fixed":
+                kw = {"maxshape": (None,) + ds.shape[1:], "chunks": ds.chunks or True}
+                if ds.compression:
+                    kw.update(compression=ds.compression, compression_opts=ds.compression_opts)
+            dst.create_dataset(name, data=data, dtype=ds.dtype, **kw)
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+    os.replace(tmp, path)
+    write_xdmf(path)
+    return True
+
+
+# ----------------------------------------------------------------- XDMF
+def _dataitem(parent, dims, dtype, text, fmt="HDF"):
+    dt = np.dtype(dtype)
+    kind = "Float" if dt.kind == "f" else "Int"
+    e = ET.SubElement(parent, "DataItem", Dimensions=" ".join(map(str, dims)), NumberType=kind,
+                      Precision=str(dt.itemsize), Format=fmt)
+    e.text = text
+    return e
+
+
+def _hyperslab(parent, h5name, ds_name, ds_shape, dtype, index):
+    """A HyperSlab DataItem picking ``index`` (the leading indices) out of ``ds_name``."""
+    rank = len(ds_shape)
+    lead = len(index)
+    count = [1] * lead + list(ds_shape[lead:])
+    slab = ET.SubElement(parent, "DataItem", ItemType="HyperSlab", Type="HyperSlab",
+                         Dimensions=" ".join(map(str, ds_shape[lead:])))
+    sel = ET.SubElement(slab, "DataItem", Dimensions=f"3 {rank}", Format="XML")
+    sel.text = " ".join(map(str, list(index) + [0] * (rank - lead))) + "  " + " ".join(["1"] * rank) + "  " + \
+        " ".join(map(str, count))
+    _dataitem(slab, ds_shape, dtype, f"{h5name}:/{ds_name}")
+
+
+def write_xdmf(path: str, f=None) -> str:
+    """Write ``<run>.xmf`` beside the run file: a temporal collection of its complete snapshots.
+
+    Each snapshot is a rectilinear grid (``2DRectMesh`` / ``3DRectMesh``,
+    geometry ``VXVY[VZ]`` from ``/grid``) with node-centred scalar attributes
+    ``omega`` (3-D: ``omega_x``, ``omega_y``, ``omega_z``) and, when saved,
+    ``velocity_x``, ... , each a hyperslab of the HDF5 dataset. Written to a
+    temporary file and renamed, so a reader never sees a half-written one.
+    Returns the ``.xmf`` path.
+    """
+    xmf = os.path.splitext(path)[0] + ".xmf"
+    own = f is None
+    if own:
+        f = open_run(path)
+    try:
+        _, n_saves, _ = _counts(f)
+        ndim = len(f["grid"])
+        h5name = os.path.basename(path)
+        axes = [f["grid"][a] for a in "xyz"[:ndim]]
+        dims = [a.shape[0] for a in axes][::-1]  # slowest first: [nz,] ny, nx
+        root = ET.Element("Xdmf", Version="3.0")
+        domain = ET.SubElement(root, "Domain")
+        coll = ET.SubElement(domain, "Grid", Name="run", GridType="Collection", CollectionType="Temporal")
+        times = f["t"][:n_saves]
+        for s in range(n_saves):
+            g = ET.SubElement(coll, "Grid", Name=f"snapshot {s}", GridType="Uniform")
+            ET.SubElement(g, "Time", Value=repr(float(times[s])))
+            ET.SubElement(g, "Topology", TopologyType=f"{ndim}DRectMesh", Dimensions=" ".join(map(str, dims)))
+            geo = ET.SubElement(g, "Geometry", GeometryType="VXVY" + ("VZ" if ndim == 3 else ""))
+            for i, a in enumerate(axes):
+                _dataitem(geo, a.shape, a.dtype, f"{h5name}:/grid/{'xyz'[i]}")
+            for name in ("omega", "velocity"):
+                if name not in f:
+                    continue
+                ds = f[name]
+                comps = None if ds.ndim == ndim + 1 else ds.shape[1]
+                for c, label in enumerate(_field_names(ndim, name, comps)):
+                    att = ET.SubElement(g, "Attribute", Name=label, AttributeType="Scalar", Center="Node")
+                    _hyperslab(att, h5name, name, ds.shape, ds.dtype, (s,) if comps is None else (s, c))
+        ET.indent(root)
+        tmp = xmf + ".tmp"
+        with open(tmp, "w") as out:
+            out.write('<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n')
+            out.write(ET.tostring(root, encoding="unicode"))
+            out.write("\n")
+        os.replace(tmp, xmf)
+    finally:
+        if own:
+            f.close()
+    return xmf

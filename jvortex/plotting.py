@@ -6,7 +6,8 @@ import os
 
 import numpy as np
 
-__all__ = ["figure", "plot_vorticity", "plot_forces", "plot_trajectories", "save", "body_outlines", "bodies_now"]
+__all__ = ["figure", "plot_vorticity", "plot_forces", "plot_trajectories", "save", "body_outlines", "bodies_now",
+           "plot_run", "animate_run"]
 
 
 def figure(*args, **kwargs):
@@ -126,3 +127,137 @@ def plot_trajectories(grid, omega, series, bodies, path, title=None, free=None, 
         ax.legend(fontsize=8, loc="upper right")
     fig.colorbar(im, ax=ax, label="vorticity", shrink=0.7)
     return save(fig, path)
+
+
+# ----------------------------------------------------------------- pictures of a run file
+def _run_context(path):
+    """``(data, setup)``: a run file's arrays (:func:`jvortex.io.load`) and the setup that wrote it."""
+    from . import io, runfile
+
+    data = io.load(path)
+    if data["complete_chunks"] == 0:
+        raise ValueError(f"path={path!r}: holds no complete chunk yet (nothing to draw)")
+    run = data["attrs"].get("run")
+    if run is None:
+        raise ValueError(f"path={path!r}: has no 'run' attribute (not written by jvortex run)")
+    return data, runfile.setup(runfile.resolve(run, source=f"{path!r}"))
+
+
+def _bodies_at(setup, data, index):
+    """The bodies at snapshot ``index``: free bodies at their recorded pose of that step."""
+    from .bodies import Kinematics, at
+
+    bodies = tuple(setup.params.bodies)
+    if not bodies:
+        return bodies
+    t = float(data["t"][index])
+    row = int(data["step"][index]) - int(setup.state.step) - 1
+    s = data["series"]
+    kin = Kinematics(*(np.asarray(s[k][row]) for k in ("position", "angle", "velocity", "angular_velocity")))
+    return tuple(at(b, kin, i, t) for i, b in enumerate(bodies))
+
+
+def _index(data, index, path):
+    n = data["omega"].shape[0]
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= index < n:
+        raise ValueError(f"index={index!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
+    return int(index) % n
+
+
+def plot_run(path: str, index: int = -1, out: str | None = None) -> str:
+    r"""Draw snapshot ``index`` of a run file: the vorticity with the body outlines, and the force history.
+
+    The left panel is the vorticity (3-D: its magnitude on the mid plane z)
+    with each body's zero level set at that time and the paths of free
+    bodies; the right panel the force coefficients
+    :math:`C = F / (\tfrac12 U^2 L)` of every body over the run (forces per
+    unit density where the case has no reference scales) with the
+    snapshot's time marked. Writes ``out`` (default ``<run>.png``) and
+    returns its path.
+    """
+    from .bodies import is_free
+
+    data, setup = _run_context(path)
+    i = _index(data, index, path)
+    grid = setup.config.grid
+    bodies = _bodies_at(setup, data, i)
+    t = float(data["t"][i])
+    has_force = bool(bodies) and "force" in data["series"]
+    fig, axes = figure(1, 2 if has_force else 1, figsize=(13, 4.6) if has_force else (6, 4.6),
+                       gridspec_kw={"width_ratios": [1.5, 1]} if has_force else None)
+    ax = axes[0] if has_force else axes
+    im = vorticity_image(ax, grid, data["omega"][i], f"{data['attrs'].get('case', '')}, t = {t:.4g}",
+                         vmax=setup.extras.get("vmax"))
+    body_outlines(ax, grid, bodies, t)
+    if bodies and grid.ndim == 2:
+        row = int(data["step"][i]) - int(setup.state.step)
+        pos = np.asarray(data["series"]["position"])[:row]
+        for b, body in enumerate(bodies):
+            if is_free(body):
+                ax.plot(pos[:, b, 0], pos[:, b, 1], lw=1.0)
+    fig.colorbar(im, ax=ax, shrink=0.85)
+    if has_force:
+        ax = axes[1]
+        s = data["series"]
+        dt = float(data["attrs"].get("config", {}).get("dt", 0.0))
+        ts = np.asarray(s["t"]) - dt
+        f = np.asarray(s["force"])
+        u_ref, length = setup.extras.get("u_ref"), setup.extras.get("length")
+        scale = 1.0 / (0.5 * u_ref**2 * length) if (u_ref and length) else 1.0
+        names = ("C_D", "C_L") if scale != 1.0 else ("F_x", "F_y")
+        for b in range(f.shape[1]):
+            for k in range(min(2, f.shape[2])):
+                ax.plot(ts[1:], scale * f[1:, b, k], lw=1.0, label=f"body {b}: {names[k]}")
+        ax.axvline(t, color="0.5", lw=0.8, ls="--")
+        ax.set(xlabel="t", ylabel="coefficient" if scale != 1.0 else "force / density", title="forces")
+        ax.legend(fontsize=8)
+    return save(fig, out or os.path.splitext(path)[0] + ".png")
+
+
+def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 1) -> str:
+    """Write an animation of a run file's vorticity snapshots with the bodies' outlines.
+
+    ``out`` ends in ``.gif`` (Pillow, default ``<run>.gif``) or ``.mp4``
+    (needs ``ffmpeg`` on the PATH); every ``stride``-th snapshot, ``fps``
+    frames per second, one colour scale for the whole film (the largest
+    |omega| of the frames). Returns the path written.
+    """
+    import matplotlib.animation as animation
+
+    for name, v in (("fps", fps), ("stride", stride)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ValueError(f"{name}={v!r}: must be an integer >= 1")
+    out = out or os.path.splitext(path)[0] + ".gif"
+    ext = os.path.splitext(out)[1].lower()
+    if ext not in (".gif", ".mp4"):
+        raise ValueError(f"out={out!r}: the animation is written as .gif or .mp4")
+    if ext == ".mp4" and not animation.writers.is_available("ffmpeg"):
+        raise ValueError(f"out={out!r}: .mp4 needs ffmpeg on the PATH, which this machine lacks; write a .gif")
+    data, setup = _run_context(path)
+    grid = setup.config.grid
+    frames = list(range(0, data["omega"].shape[0], int(stride)))
+    omega = data["omega"]
+    if grid.ndim == 3:
+        mid = grid.shape[2] // 2
+        vmax = float(max(np.sqrt(np.sum(omega[i][..., mid] ** 2, axis=0)).max() for i in frames)) or 1.0
+    else:
+        vmax = setup.extras.get("vmax") or float(np.abs(omega[frames]).max()) or 1.0
+    fig, ax = figure(figsize=(8, 4.5) if grid.length[0] >= grid.length[1] else (4.5, 8))
+    fig.colorbar(vorticity_image(ax, grid, omega[0], vmax=vmax), ax=ax, shrink=0.85)
+
+    def draw(k):
+        ax.clear()
+        i = frames[k]
+        t = float(data["t"][i])
+        vorticity_image(ax, grid, omega[i], f"{data['attrs'].get('case', '')}, t = {t:.4g}", vmax=vmax)
+        body_outlines(ax, grid, _bodies_at(setup, data, i), t)
+        return []
+
+    anim = animation.FuncAnimation(fig, draw, frames=len(frames), blit=False)
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    writer = animation.PillowWriter(fps=int(fps)) if ext == ".gif" else animation.FFMpegWriter(fps=int(fps))
+    anim.save(out, writer=writer, dpi=90)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return out

@@ -1,10 +1,14 @@
 """Host-side driver: run a :class:`~jvortex.cases.base.Setup` in jitted chunks.
 
 Between chunks (``save_every`` steps, one ``lax.scan``) the driver appends the
-snapshot and diagnostics to the HDF5 file (flushed), updates the progress
-bar, and checks the run: a non-finite field or a stencil overflow stops it
-with a :class:`SimulationError` that names the step, the time and the
-Lagrangian CFL number. What was written before stays in the file.
+snapshot, the per-step series and the state to the HDF5 run file
+(:class:`~jvortex.io.RunWriter`, crash-safe), updates the progress bar (time,
+steps per second, ETA, the drag coefficient and the Lagrangian CFL number),
+and checks the run: a non-finite field or a stencil overflow stops it with a
+:class:`SimulationError` that names the step, the time and the Lagrangian CFL
+number. What was written before stays in the file, and a run resumed from
+its last complete chunk (``start=``) reproduces the uninterrupted run bit for
+bit, because it makes the same jitted calls on the same state.
 """
 
 from __future__ import annotations
@@ -17,9 +21,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from .diagnostics import make_diagnostics
+from .io import BODY_SERIES, state_leaf_name
 from .solver import _operators, make_simulate, make_step
 
-__all__ = ["SimulationError", "run_setup"]
+__all__ = ["SimulationError", "run_setup", "output_spec", "chunk_rows", "chunking"]
 
 
 class SimulationError(RuntimeError):
@@ -75,14 +80,87 @@ def _raise(config, params, start, every, max_lcfl, end_state):
     )
 
 
+def chunking(setup, max_steps: int | None = None) -> tuple[int, int]:
+    """``(steps per chunk, number of chunks)``: a chunk ends at every snapshot."""
+    n_steps = setup.n_steps if max_steps is None else min(setup.n_steps, max_steps)
+    every = math.gcd(setup.save_every, n_steps)
+    return every, n_steps // every
+
+
+def _chunk_fn(config, every):
+    return jax.jit(make_simulate(config, every, every, save_fields=True))
+
+
+def chunk_rows(config, state, traj, velocity_fn=None, u_inf=None) -> dict:
+    """The run-file rows of one chunk (``Trajectory`` of ``every`` steps, one snapshot, the end state)."""
+    rows = {"t": np.asarray(traj.t, "f8"), "step": np.asarray([int(state.step)], "i8"), "omega": np.asarray(traj.omega)}
+    if velocity_fn is not None:
+        rows["velocity"] = np.asarray(velocity_fn(traj.omega, u_inf))
+    for k, v in traj.diagnostics.items():
+        rows[f"diagnostics/{k}"] = np.asarray(v)
+    hist = traj.history
+    for k, v in hist.items():
+        if k in BODY_SERIES:
+            v = np.asarray(v)
+            for i in range(v.shape[1]):
+                rows[f"bodies/{i}/{k}"] = v[:, i]
+        else:
+            rows[f"series/{k}"] = np.asarray(v)
+    for key, leaf in jax.tree_util.tree_flatten_with_path(state)[0]:
+        name = state_leaf_name(key)
+        if name != "omega":
+            rows[f"state/{name}"] = np.asarray(leaf)[None]
+    return rows
+
+
+def _velocity_fn(config):
+    velocity = _operators(config)[0]
+
+    def f(omega, u_inf):  # omega: (k, ...) snapshots
+        u = jax.vmap(velocity)(omega)
+        return u + jnp.reshape(u_inf, (1, -1) + (1,) * config.grid.ndim)
+
+    return jax.jit(f)
+
+
+def output_spec(setup, velocity: bool = False, max_steps: int | None = None) -> dict:
+    """``{dataset: (row shape, dtype)}`` of the run file of ``setup`` (no computation: ``jax.eval_shape``)."""
+    every, _ = chunking(setup, max_steps)
+    state, traj = jax.eval_shape(make_simulate(setup.config, every, every, save_fields=True), setup.state,
+                                 setup.params)
+    vel = _velocity_fn(setup.config) if velocity else None
+    zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), (state, traj))
+    if vel is not None:
+        vshape = jax.eval_shape(vel, traj.omega, setup.params.u_inf)
+        vel_rows = lambda o, u: np.zeros(vshape.shape, vshape.dtype)  # noqa: E731
+    else:
+        vel_rows = None
+    rows = chunk_rows(setup.config, zeros[0], zeros[1], vel_rows, None)
+    return {k: (v.shape[1:], v.dtype) for k, v in rows.items()}
+
+
+def _live(setup, traj, diags):
+    """The progress bar's postfix: time, C_D of body 0 (when the case knows its scales), Lagrangian CFL."""
+    post = {"t": f"{float(np.asarray(traj.t)[-1]):.4g}"}
+    u_ref, length = setup.extras.get("u_ref"), setup.extras.get("length")
+    force = np.asarray(traj.history["force"]) if "force" in traj.history else np.zeros((0,))
+    if force.ndim == 3 and force.shape[1] and u_ref and length:
+        post["C_D"] = f"{float(force[-1, 0, 0]) / (0.5 * u_ref**2 * length):.4f}"
+    post["lcfl"] = f"{float(diags['lagrangian_cfl'][-1]):.3f}"
+    return post
+
+
 def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", max_steps: int | None = None,
-              max_lcfl: float = 10.0):
+              max_lcfl: float = 10.0, start=None, velocity: bool = False):
     """Run ``setup`` to its end; return ``(final_state, history)``.
 
     ``history`` is a dict of numpy arrays (``t`` and each diagnostic) over
-    the saves, plus ``series``: the per-step ``Trajectory.history`` (forces,
-    torques, impulse) concatenated. ``writer`` (a :class:`~jvortex.io.RunWriter`) receives every
-    chunk as soon as it is computed.
+    the saves of this call, plus ``series``: the per-step ``Trajectory.history``
+    (forces, torques, poses, impulse) concatenated. ``writer`` (a
+    :class:`~jvortex.io.RunWriter` made with :func:`output_spec`) receives
+    every chunk as soon as it is computed. ``start`` is the state to go on
+    from (a resumed run: the state after the writer's last complete chunk);
+    the run still ends at ``setup.n_steps``.
 
     Raises:
       SimulationError: when the vorticity becomes non-finite, the Lagrangian
@@ -92,37 +170,41 @@ def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", 
     """
     from tqdm.auto import tqdm
 
-    config, state, params = setup.config, setup.state, setup.params
-    n_steps = setup.n_steps if max_steps is None else min(setup.n_steps, max_steps)
-    every = math.gcd(setup.save_every, n_steps)
-    n_chunks = n_steps // every
-    chunk = jax.jit(make_simulate(config, every, every, save_fields=True))
+    config, params = setup.config, setup.params
+    state = setup.state if start is None else start
+    every, n_chunks = chunking(setup, max_steps)
+    done = int(state.step) - int(setup.state.step)
+    if done % every or done < 0 or done > every * n_chunks:
+        raise ValueError(f"start: its step {int(state.step)} is not a chunk boundary of this run "
+                         f"(chunks of {every} steps from step {int(setup.state.step)})")
+    chunk = _chunk_fn(config, every)
+    vel = _velocity_fn(config) if velocity else None
     history = {"t": []}
     series = []
-    bar = tqdm(total=n_steps, desc=desc, unit="step", disable=not progress, dynamic_ncols=True)
+    bar = tqdm(total=every * n_chunks, initial=done, desc=desc, unit="step", disable=not progress,
+               dynamic_ncols=True)
     t0 = time.perf_counter()
     try:
-        for _ in range(n_chunks):
-            start = state
+        for _ in range(done // every, n_chunks):
+            prev = state
             state, traj = chunk(state, params)
             jax.block_until_ready(state.omega)
             finite = bool(jnp.all(jnp.isfinite(state.omega)))
             lcfl_end = float(traj.diagnostics["lagrangian_cfl"][-1])
             if not finite or bool(state.overflow) or not lcfl_end <= max_lcfl:
-                _raise(config, params, start, every, max_lcfl, state)
+                _raise(config, params, prev, every, max_lcfl, state)
             diags = {k: np.asarray(v) for k, v in traj.diagnostics.items()}
             history["t"].append(np.asarray(traj.t))
             for k, v in diags.items():
                 history.setdefault(k, []).append(v)
             series.append({k: np.asarray(v) for k, v in traj.history.items()})
             if writer is not None:
-                writer.append(traj.t, [int(state.step)], traj.omega, diags)
-                writer.append_series(series[-1])
+                writer.append(chunk_rows(config, state, traj, vel, params.u_inf))
+            bar.set_postfix(_live(setup, traj, diags), refresh=False)
             bar.update(every)
-            bar.set_postfix(t=f"{float(state.t):.3g}", lcfl=f"{float(diags['lagrangian_cfl'][-1]):.2f}")
     finally:
         bar.close()
-    history = {k: np.concatenate(v) for k, v in history.items()}
+    history = {k: np.concatenate(v) if v else np.zeros((0,)) for k, v in history.items()}
     history["series"] = {k: np.concatenate([s[k] for s in series]) for k in series[0]} if series else {}
     history["wall_time"] = time.perf_counter() - t0
     return state, history

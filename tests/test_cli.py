@@ -36,7 +36,8 @@ def test_unknown_case_and_key_are_clear_errors(capsys):
     err = capsys.readouterr().err
     assert "bogus" in err and "allowed keys" in err
     assert main(["run", "taylor-green", "--set", "n=abc"]) == 2
-    assert "n='abc'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "params.n = 'abc'" in err and "expected int" in err
 
 
 def test_validate_json_and_exit_status(tmp_path, capsys):

@@ -8,7 +8,7 @@ import pytest
 import jvortex as jv
 from jvortex.cases import get_case
 from jvortex.io import RunWriter, load
-from jvortex.runner import SimulationError, run_setup
+from jvortex.runner import SimulationError, output_spec, run_setup
 
 
 def _lamb_oseen(n=32, **over):
@@ -19,7 +19,7 @@ def _lamb_oseen(n=32, **over):
 def test_run_writes_every_chunk(tmp_path):
     case, s = _lamb_oseen()
     path = tmp_path / "lo.h5"
-    with RunWriter(str(path), s.config.omega_shape, {"case": case.name}) as w:
+    with RunWriter(str(path), s.config.grid, output_spec(s), {"case": case.name}) as w:
         state, hist = run_setup(s, w, progress=False)
     data = load(str(path))
     n_saves = s.n_steps // s.save_every
@@ -37,7 +37,7 @@ def test_blow_up_stops_with_step_time_and_cfl_and_keeps_output(tmp_path):
     s.n_steps, s.save_every = 50, 1
     path = tmp_path / "blow.h5"
     with pytest.raises(SimulationError, match=r"at step \d+ \(t = .*Lagrangian CFL number .* is [0-9.e+]+ \(limit 10\).*diffusion number"):
-        with RunWriter(str(path), s.config.omega_shape, {"case": case.name}) as w:
+        with RunWriter(str(path), s.config.grid, output_spec(s), {"case": case.name}) as w:
             run_setup(s, w, progress=False)
     data = load(str(path))
     assert data["omega"].shape[0] >= 1, "completed chunks must be kept"
@@ -55,4 +55,4 @@ def test_writer_refuses_to_overwrite(tmp_path):
     p = tmp_path / "x.h5"
     p.write_bytes(b"")
     with pytest.raises(ValueError, match="exists"):
-        RunWriter(str(p), (8, 8), {}, force=False)
+        RunWriter(str(p), jv.Grid((8, 8), 0.0, 1.0), {}, {}, force=False)

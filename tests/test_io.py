@@ -235,3 +235,31 @@ def test_sigterm_closes_the_file_cleanly(tmp_path):
     assert rc == 130 and "--resume" in err, err[-2000:]
     assert io.is_clean(cut)
     assert io.load(cut)["complete_chunks"] >= 2
+
+
+def test_3d_run_file_and_xdmf(tmp_path):
+    """3-D vector vorticity: stored (n, 3, nz, ny, nx), XDMF 3DRectMesh with omega_x/y/z, read back in jvortex order."""
+    import jax.numpy as jnp
+
+    import jvortex as jv
+    from jvortex.cases.base import Setup
+
+    g = jv.Grid((8, 10, 12), 0.0, (2 * np.pi, 2.5 * np.pi, 3 * np.pi))  # equal spacing, three lengths
+    x, y, z = g.mesh()
+    w0 = np.stack([np.sin(z) + 0.4 * np.cos(y), 0.7 * np.sin(x) + np.cos(z), 0.4 * np.sin(y) + 0.7 * np.cos(x)])
+    cfg = jv.Config(g)
+    s = Setup(cfg, jv.init_state(cfg, jnp.asarray(w0)), jv.make_params(0.1, 0.1, ndim=3), 4, 2)
+    path = tmp_path / "abc.h5"
+    with io.RunWriter(str(path), g, output_spec(s, velocity=True), {"case": "abc"}) as w:
+        state, _ = run_setup(s, w, progress=False, velocity=True)
+    with h5py.File(path, "r") as f:
+        assert f["omega"].shape == (2, 3, 12, 10, 8) and f["velocity"].shape == (2, 3, 12, 10, 8)
+    data = io.load(str(path))
+    np.testing.assert_array_equal(data["omega"][-1], np.asarray(state.omega))
+    root = ET.parse(os.path.splitext(str(path))[0] + ".xmf").getroot()
+    grid = root.find("./Domain/Grid/Grid")
+    assert grid.find("Topology").get("TopologyType") == "3DRectMesh"
+    assert grid.find("Topology").get("Dimensions") == "12 10 8"
+    assert grid.find("Geometry").get("GeometryType") == "VXVYVZ"
+    names = [a.get("Name") for a in grid.findall("Attribute")]
+    assert names == ["omega_x", "omega_y", "omega_z", "velocity_x", "velocity_y", "velocity_z"]

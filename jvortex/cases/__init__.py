@@ -32,10 +32,16 @@ __all__ = ["Case", "Check", "Setup", "Validation", "get_case", "names"]
 
 
 def names() -> list[str]:
+    """The names of the cases, as ``jvortex cases`` lists them and ``jvortex run``/``validate`` take them."""
     return list(_MODULES)
 
 
 def get_case(name: str) -> Case:
+    """The :class:`~jvortex.cases.base.Case` called ``name`` (its module is imported on first use).
+
+    Raises:
+      ValueError: for an unknown name; the message lists the available ones.
+    """
     if name not in _MODULES:
         raise ValueError(f"case={name!r}: unknown; available cases are {names()}")
     return importlib.import_module(f"{__name__}.{_MODULES[name]}").CASE

@@ -38,6 +38,12 @@ def x64(enabled: bool):
 
 @dataclasses.dataclass
 class Setup:
+    """Everything one run needs: ``config`` (static :class:`~jvortex.solver.Config`), the initial
+    ``state``, the ``params`` pytree, the number of steps ``n_steps`` and the saving interval
+    ``save_every`` (steps per chunk of the runner), and ``extras``: case-specific numbers that the
+    runner and the pictures use (e.g. ``u_ref``, ``length`` for force coefficients, ``vmax`` for colours).
+    """
+
     config: Any
     state: Any
     params: Any
@@ -69,6 +75,11 @@ class Check:
 
 @dataclasses.dataclass
 class Validation:
+    """The result of a case's ``validate``: the ``checks`` (:class:`Check`; the validation passes when
+    all do), the reference's ``citation``, the path of the drawn ``figure``, the measured numbers as
+    ``table`` rows, and free-text ``notes``. ``to_json`` gives what ``jvortex validate --json`` prints.
+    """
+
     case: str
     citation: str
     checks: list
@@ -97,6 +108,13 @@ class Validation:
 
 @dataclasses.dataclass(frozen=True)
 class Case:
+    """A named case: its ``name`` and one-line ``description``, the ``defaults`` that
+    ``--set key=value`` may override (a value's type is taken from its default), ``setup(p) -> Setup``
+    for the parameter dict ``p``, and, where the case has a reference, ``validate(quick, outdir)``.
+    ``params(overrides)`` returns the defaults updated by ``overrides`` (strings are coerced to the
+    default's type; unknown keys are refused with the allowed ones listed).
+    """
+
     name: str
     description: str
     defaults: dict

@@ -40,6 +40,14 @@ def _gauss(X, Y, x0, y0, gamma, sigma):
 
 
 def setup(p) -> Setup:
+    r"""The flow of parameter dict ``p`` on an unbounded ``n``-squared box :math:`[-L, L]^2`
+    (``half_width`` = L), ``steps`` steps in about 20 saves.
+
+    With ``flow == "pair"`` two Gaussian vortices of circulation :math:`\pm\Gamma` (``gamma``) at
+    :math:`(0, \pm d/2)` (``separation`` = d), otherwise one at the origin; each is
+    :math:`\omega = \Gamma/(\pi\sigma^2)\,e^{-|x - x_0|^2/\sigma^2}` with core ``sigma``. float64 when
+    ``jax_enable_x64`` is on, else float32.
+    """
     n = p["n"]
     grid = Grid((n, n), -p["half_width"], p["half_width"], "unbounded")
     config = solver.Config(grid, kernel=p["kernel"])
@@ -56,6 +64,15 @@ def setup(p) -> Setup:
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""Conservation of circulation and linear impulse over 1,000 steps (200 with ``quick``), float64.
+
+    The relative drift :math:`\max_t|\Gamma(t) - \Gamma(0)|/|\Gamma(0)|` of
+    :math:`\Gamma = \int\omega\,dx` for one viscous vortex (:math:`\nu = 10^{-3}`,
+    :math:`\Delta t = 0.01`) must be at most 1e-10, and that of the impulse
+    :math:`I = (\int y\omega\,dx, -\int x\omega\,dx)` for the counter-rotating pair
+    (:math:`\nu = 10^{-8}`, :math:`\Delta t = 10^{-3}`) at most 1e-6 (Saffman 1992, Vortex
+    Dynamics, ch. 3: both are invariants in free space). Draws ``<outdir>/conservation.png``.
+    """
     with x64(True):
         return _validate(quick, outdir)
 

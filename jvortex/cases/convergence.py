@@ -28,6 +28,11 @@ NU = 0.01
 
 
 def errors(kernel, sizes):
+    r"""Relative L2 errors :math:`\|\omega - \omega_\mathrm{exact}\|_2/\|\omega_\mathrm{exact}\|_2` of the
+    Taylor-Green vortex at :math:`t = 1` (:math:`\nu = 0.01`, :math:`\Delta t \le 4/n`), one per grid
+    size ``n`` in ``sizes``, with the remeshing ``kernel``; the exact solution is
+    :math:`2\sin x\sin y\,e^{-2\nu t}` (Taylor & Green 1937).
+    """
     out = []
     for n in sizes:
         p = taylor_green.CASE.params({"n": n, "nu": NU, "kernel": kernel, "dt": 4.0 / n})
@@ -39,6 +44,9 @@ def errors(kernel, sizes):
 
 
 def slope(sizes, errs):
+    r"""The observed order of convergence: the least-squares slope p of
+    :math:`\log e = p\log h + c` with :math:`h = 2\pi/n` for the ``n`` in ``sizes``.
+    """
     h = 2 * np.pi / np.asarray(sizes, float)
     return float(np.polyfit(np.log(h), np.log(errs), 1)[0])
 
@@ -70,6 +78,9 @@ def _validate(quick, outdir):
 
 
 def setup(p):
+    r"""The Taylor-Green setup at ``p["n"]`` with ``p["kernel"]`` and the convergence study's step
+    :math:`\Delta t \le 4/n` (Lagrangian CFL :math:`4/n`, since :math:`\|\nabla u\|_\infty = 1` here).
+    """
     return taylor_green.setup(taylor_green.CASE.params({"n": p["n"], "kernel": p["kernel"], "dt": 4.0 / p["n"]}))
 
 

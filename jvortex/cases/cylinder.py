@@ -49,6 +49,10 @@ DEFAULTS = {
 
 
 def make_grid(p) -> Grid:
+    r"""The unbounded grid of the box ``[x0, x1] x [y0, y1]`` (in diameters) with spacing
+    :math:`h = 1/\text{resolution}`; the upper corner is rounded to a whole number of cells,
+    :math:`x_0 + \mathrm{round}((x_1 - x_0)/h)\,h`.
+    """
     h = 1.0 / p["resolution"]
     nx = int(round((p["x1"] - p["x0"]) / h))
     ny = int(round((p["y1"] - p["y0"]) / h))
@@ -65,6 +69,18 @@ def motion(p):
 
 
 def setup(p, u_inf=(1.0, 0.0)) -> Setup:
+    r"""The cylinder of diameter 1 at the origin in the free stream ``u_inf`` (:math:`\nu = 1/Re`).
+
+    The body moves as :func:`motion` says (fixed unless ``amplitude`` is set). The reference speed is
+    :math:`U = \max(|U_\infty|, 2\pi A f)`; the step is at most
+    :math:`\Delta t \le \min(c\,h/U,\ 0.9\,h^2/(2\nu),\ 0.9(M - \tfrac12)h/U)` (``cfl`` = c,
+    ``max_shift`` = M: the advective, explicit-diffusion and stencil limits), shortened to end on ``t_end``
+    (:func:`~jvortex.cases.base.steps_for`).
+    A nonzero ``kick`` adds the Gaussian vortex
+    :math:`\Gamma_k/(\pi a^2)\,e^{-|x - (1.25, 0.5)|^2/a^2}`, :math:`a = 0.25`, which breaks the
+    symmetry. Unless ``start_sheet`` is false the initial state is the impulsive start's vortex sheet
+    (:func:`jvortex.solver.enforce_bodies`). ``extras``: ``nu``, ``u_ref``, ``length`` (1) and ``vmax``.
+    """
     grid = make_grid(p)
     config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], max_shift=p["max_shift"],
                            smoothing=p["smoothing"], mask_shift=p["mask_shift"],

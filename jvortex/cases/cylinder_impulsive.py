@@ -100,10 +100,19 @@ def compare(re, T, c_pen, c_imp):
 
 
 def setup(p):
+    r"""The impulsively started cylinder (:func:`jvortex.cases.cylinder.setup`, :math:`D = 1`,
+    :math:`U_\infty = (1, 0)`, :math:`\nu = 1/Re`), starting from the sheet of the impulsive start.
+    """
     return cylinder.setup(p)
 
 
 def run(p, progress=False):
+    r"""Run the case of parameters ``p`` to its end.
+
+    Returns ``(setup, final_state, history, (T, C_pen, C_imp))``: the drag coefficient
+    :math:`C_D = F_x/(\tfrac12\rho U^2 D)` of every step by momentum exchange and by the vortical
+    impulse, against :math:`T = tU/R` (:func:`jvortex.cases.cylinder.drag_history`).
+    """
     s = setup(p)
     state, hist = run_setup(s, progress=progress, desc=f"cylinder Re {p['re']:g}")
     T, c_pen, c_imp = cylinder.drag_history(hist["series"], float(s.params.dt), cylinder.initial_impulse(s))
@@ -111,6 +120,16 @@ def run(p, progress=False):
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r""":math:`C_D(T)` against Koumoutsakos & Leonard (1995, J. Fluid Mech. 296): Re 550 at D/128 and
+    Re 3000 at D/192, two penalization updates per step, to :math:`T = 6`; ``quick``: Re 550 at D/32.
+
+    Checks: the mean of :math:`|C_D - C_D^{KL}|/C_D^{KL}` over :math:`1 \le T \le 6` (at most 5 % at
+    Re 550, 8 % at Re 3000, 15 % quick); in the full run the times of the drag minimum and of the main
+    peak within 0.2 of the reference's; at Re 550 the momentum-exchange and vortical-impulse drags
+    within 2 % for :math:`T \ge 1`. The deviation from Collins & Dennis (1973) over
+    :math:`0.05 \le T \le 0.1` is reported in the table. Draws ``<outdir>/cylinder-impulsive.png`` and a
+    vorticity picture per Reynolds number.
+    """
     runs = [(550, dict(QUICK))] if quick else [(re, {"re": float(re), **FULL[re]}) for re in (550, 3000)]
     checks, rows = [], []
     fig, axes = figure(1, len(runs), figsize=(6.5 * len(runs), 4.5), squeeze=False)

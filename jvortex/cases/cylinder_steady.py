@@ -71,10 +71,21 @@ def recirculation_length(config, omega, u_inf=(1.0, 0.0)):
 
 
 def setup(p):
+    r"""The cylinder at Re 40 (:func:`jvortex.cases.cylinder.setup`): started impulsively in
+    :math:`U_\infty = (1, 0)`, run until the wake is steady.
+    """
     return cylinder.setup(p)
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""Drag and recirculation length of the steady Re 40 wake (D/32, box :math:`x \le 25`, t = 60).
+
+    :math:`C_D` is the mean momentum-exchange drag over the last ``average`` time units and must lie in
+    [1.50, 1.60]; :math:`L/D` (:func:`recirculation_length`) in [2.10, 2.35], the bands covering
+    Dennis & Chang (1970), Fornberg (1980), Linnick & Fasel (2005) and Taira & Colonius (2007).
+    ``quick`` (D/24, t = 20, :math:`x \le 6`) only checks :math:`C_D` within 25 % of 1.55. Draws
+    ``<outdir>/cylinder-steady.png`` and ``cylinder-steady-vorticity.png``.
+    """
     p = CASE.params(QUICK if quick else FULL)
     s = setup(p)
     state, hist = run_setup(s, progress=False, desc="cylinder Re 40")

@@ -37,10 +37,19 @@ DEFAULTS = dict(cylinder.DEFAULTS, re=100.0, resolution=32, x0=-3.0, x1=20.0, y0
 
 
 def setup(p):
+    """The cylinder at Re 100 (:func:`jvortex.cases.cylinder.setup`) with the symmetry-breaking ``kick``
+    vortex behind it, so that the Karman street develops early.
+    """
     return cylinder.setup(p)
 
 
 def measure(series, dt, window):
+    r"""``(t, c, m)``: the force times :math:`t^n` (``series["t"] - dt``: a step's force is taken at its
+    start), the coefficients :math:`(C_D, C_L) = F/(\tfrac12\rho U^2 D)` (:math:`U = D = 1`) of every
+    step, and over the last ``window`` time units ``m = {"C_D": mean drag, "C_L_amplitude":``
+    :math:`\tfrac12(\max C_L - \min C_L)`, ``"St":`` :math:`fD/U` from the lift's up-crossings
+    (:func:`jvortex.diagnostics.strouhal`) ``}``.
+    """
     t = np.asarray(series["t"]) - dt
     c = force_coefficients(np.asarray(series["force"])[:, 0], 1.0, 1.0)
     keep = t >= t[-1] - window
@@ -52,6 +61,13 @@ def measure(series, dt, window):
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    """The Re 100 vortex street at D/48 to t = 80, measured over the last 20 time units.
+
+    Checks (bands covering Liu, Zheng & Sung 1998, Braza et al. 1986, Williamson 1996): mean
+    :math:`C_D` in [1.32, 1.40], :math:`C_L` amplitude in [0.30, 0.34], Strouhal number in
+    [0.160, 0.170]. ``quick`` (D/16, t = 40) checks that shedding started (amplitude above 0.05) with
+    St within 20 % of 0.165. Draws ``<outdir>/cylinder-wake.png`` and ``cylinder-wake-vorticity.png``.
+    """
     p = CASE.params(QUICK if quick else FULL)
     s = setup(p)
     state, hist = run_setup(s, progress=False, desc="cylinder Re 100")

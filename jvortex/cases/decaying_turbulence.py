@@ -117,6 +117,7 @@ ABS_TOL = {256: 0.05, 128: 0.05}
 
 
 def make_grid(n: int) -> Grid:
+    r"""The periodic ``n`` x ``n`` grid on :math:`[0, 2\pi)^2`."""
     return Grid((n, n), 0.0, 2 * math.pi, "periodic")
 
 
@@ -126,6 +127,7 @@ def initial_vorticity(n: int, seed: int = 0, max_velocity: float = 7.0, peak_wav
 
 
 def rel_l2(a, ref) -> float:
+    r"""Relative L2 error :math:`\|a - a_\mathrm{ref}\|_2/\|a_\mathrm{ref}\|_2`, computed in float64."""
     a, ref = np.asarray(a, np.float64), np.asarray(ref, np.float64)
     return float(np.linalg.norm(a - ref) / np.linalg.norm(ref))
 
@@ -260,6 +262,11 @@ def reference(n: int, ref_n: int, nu: float, t_end: float, seed: int = 0, max_ve
 
 # ----------------------------------------------------------------- the case
 def setup(p) -> Setup:
+    """jax-cfd's filtered random field (:func:`initial_vorticity`) on the periodic ``n``-squared grid
+    with the case's kernel, scheme and remeshing; the step is at most
+    :func:`jvortex.solver.stable_dt` at Lagrangian CFL ``cfl``, shortened to end on ``t_end``
+    (``extras["dt_limits"]`` holds every limit).
+    """
     n = p["n"]
     config = solver.Config(make_grid(n), kernel=p["kernel"], scheme=p["scheme"], remesh=p["remesh"],
                            max_shift=p["max_shift"])

@@ -37,11 +37,18 @@ QUICK = {"resolution": 16, "t_end": 0.05}
 
 
 def centres(p):
+    r"""The discs' initial centres ``[leading, trailing]``: on the channel's axis :math:`x = W/2`
+    offset by :math:`\mp d/250`, at 6d and 4d below the top (Uhlmann 2005).
+    """
     d, top, x = p["d"], p["height"], p["width"] / 2
     return [(x - d / 250, top - 6 * d), (x + d / 250, top - 4 * d)]  # leading, trailing
 
 
 def setup(p):
+    r"""Two free discs released from rest at :func:`centres` in the closed container of
+    :mod:`jvortex.cases.sedimentation` (8d x 24d, :math:`\rho_s/\rho_f = 1.5`, :math:`\nu = 0.01`,
+    g = 981, cgs).
+    """
     return sedimentation.setup(p, centres(p))
 
 
@@ -61,6 +68,13 @@ def events(t, X, d, eps_c):
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""Drafting, kissing and tumbling at d/h = 24 to t = 0.4 s (``quick``: d/h = 16 to t = 0.05 s).
+
+    Checks: no overlap (the gap :math:`|X_1 - X_2| - d \ge 0` at every step); in the full run, drafting
+    (the trailing disc falls faster before the kiss), a kiss (:func:`events`: gap below
+    :math:`2\varepsilon_c`) and a tumble after it. The kissing time is reported, not compared: no
+    readable source gives it. Draws ``<outdir>/dkt.png`` and ``dkt-vorticity.png``.
+    """
     p = CASE.params(QUICK if quick else FULL)
     s = setup(p)
     state, hist = run_setup(s, progress=False, desc="DKT")

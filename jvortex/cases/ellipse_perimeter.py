@@ -114,6 +114,15 @@ def fitted_order(hs, errs):
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""Mean relative perimeter error :math:`|h^2\sum_{ij}\delta_{ij}/P - 1|` of each surface delta of
+    :mod:`jvortex.levelset` for the ellipse a = 1.5, b = 0.75 (:math:`P = 7.266336\ldots`) over random
+    placements, at h = 0.2 ... 0.00625 (``quick``: to 0.025, 5 placements), in float64.
+
+    Checks: at every :math:`h \le 0.1` the renormalised quintic delta is at most the smaller of the
+    seed table's Smereka and renormalisation errors, its fitted order is at least 2, and our
+    Smereka (2006) delta is within a factor 3 of the seed's Smereka column at every h. Draws
+    ``<outdir>/ellipse-perimeter.png``.
+    """
     hs = QUICK_HS if quick else HS
     places = placements(QUICK_PLACEMENTS if quick else PLACEMENTS)
     with x64(True):
@@ -169,6 +178,11 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
 
 
 def setup(p):
+    """Refused: this case tests the level-set surface deltas and has no flow to run.
+
+    Raises:
+      ValueError: always; use ``jvortex validate ellipse-perimeter``.
+    """
     raise ValueError("case 'ellipse-perimeter' tests the level-set surface deltas, it is not a flow; "
                      "use `jvortex validate ellipse-perimeter`")
 

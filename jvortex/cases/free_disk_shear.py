@@ -44,10 +44,22 @@ QUICK = {"t_end": 4.0}
 
 
 def shear_rate(p) -> float:
+    r"""The nominal shear rate :math:`\dot\gamma = 2U/H` of walls sliding at :math:`\pm U` a distance
+    :math:`H` apart.
+    """
     return 2 * p["u_wall"] / p["height"]
 
 
 def setup(p) -> Setup:
+    r"""A free, neutrally buoyant disc at :math:`(L/2, y_0)` between two walls sliding at :math:`\pm U`
+    on a periodic grid with :math:`h = d/\text{resolution}`; :math:`\nu = \dot\gamma a^2/Re_p`.
+
+    The initial vorticity is :math:`\omega = -\partial_y u` (central differences) of the Couette
+    profile :math:`u = \mathrm{clip}(\dot\gamma y, -U, U)`, which turns linearly from :math:`+U` to
+    :math:`-U` inside the walls' overlap across the periodic y edge; the bodies are then enforced with
+    10 penalization updates (:func:`jvortex.solver.enforce_bodies`). The step is at most
+    :math:`c\,h/U` (``cfl`` = c), shortened to end on ``t_end``.
+    """
     h = p["d"] / p["resolution"]
     w, o = p["wall"] * h, p["overlap"] * h
     H, L = p["height"], p["length"]
@@ -78,6 +90,13 @@ def setup(p) -> Setup:
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""Rotation and translation of the disc against the Stokes limit (Jeffery 1922).
+
+    The shear rate :math:`\dot\gamma` is measured from the final flow: the slope of the mean
+    :math:`u_x` over :math:`|y| < H/4` in the columns farthest from the disc. Over the last quarter of
+    the run, :math:`\Omega/\dot\gamma` must be within 3 % of :math:`-1/2` and :math:`V_x/(\dot\gamma y)`
+    within 3 % of 1. Draws ``<outdir>/free-disk-shear.png`` and ``free-disk-shear-vorticity.png``.
+    """
     p = CASE.params(QUICK if quick else FULL)
     s = setup(p)
     state, hist = run_setup(s, progress=False, desc="free disc in shear")

@@ -33,11 +33,18 @@ TOL_DECAY = 1e-2
 
 
 def omega_exact(X, Y, t, gamma, nu, t0):
+    r"""The Lamb-Oseen vorticity :math:`\omega = \frac{\Gamma}{4\pi\nu(t + t_0)}e^{-r^2/(4\nu(t + t_0))}`,
+    :math:`r^2 = X^2 + Y^2` (Oseen 1912; Lamb 1932, Hydrodynamics, §334a).
+    """
     s = 4 * nu * (t + t0)
     return gamma / (math.pi * s) * np.exp(-(X**2 + Y**2) / s)
 
 
 def velocity_exact(X, Y, t, gamma, nu, t0):
+    r"""The Lamb-Oseen velocity :math:`u = u_\theta(r)(-Y, X)/r` with
+    :math:`u_\theta = \frac{\Gamma}{2\pi r}(1 - e^{-r^2/(4\nu(t + t_0))})` (0 at :math:`r = 0`),
+    stacked as ``(2, *X.shape)``.
+    """
     r2 = X**2 + Y**2
     s = 4 * nu * (t + t0)
     ut = np.where(r2 == 0, 0.0, gamma / (2 * math.pi * np.where(r2 == 0, 1, r2)) * (1 - np.exp(-r2 / s)))
@@ -45,6 +52,11 @@ def velocity_exact(X, Y, t, gamma, nu, t0):
 
 
 def setup(p) -> Setup:
+    r"""The Lamb-Oseen vortex of :func:`omega_exact` at :math:`t = 0` on an unbounded ``n``-squared box
+    :math:`[-L, L]^2` (``half_width`` = L); the step is at most
+    :math:`0.9\times` :func:`jvortex.solver.stable_dt` at Lagrangian CFL ``cfl``,
+    shortened to end on ``t_end``.
+    """
     n, L = p["n"], p["half_width"]
     grid = Grid((n, n), -L, L, "unbounded")
     config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], remesh=p["remesh"], max_shift=p["max_shift"])
@@ -56,6 +68,12 @@ def setup(p) -> Setup:
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    """The free-space solver against the exact solution at 128 squared (``quick``: 64 squared).
+
+    Checks: the velocity of the unbounded Biot-Savart solver at :math:`t = 0` against
+    :func:`velocity_exact`, relative L2 error at most 1e-3 (8e-3 quick); the vorticity after the whole
+    run against :func:`omega_exact`, at most 1e-2 (3e-2 quick). Draws ``<outdir>/lamb-oseen.png``.
+    """
     p = CASE.params({"n": 64 if quick else 128})
     s = setup(p)
     grid = s.config.grid

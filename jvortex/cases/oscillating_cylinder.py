@@ -28,6 +28,9 @@ DEFAULTS = dict(cylinder.DEFAULTS, re=100.0, resolution=32, x0=-5.0, x1=5.0, y0=
 
 
 def setup(p):
+    r"""The cylinder oscillating as :math:`X(t) = A\sin(2\pi f t)\,\hat e` (``direction``: in line by
+    default) in fluid at rest (:func:`jvortex.cases.cylinder.setup` with :math:`U_\infty = 0`).
+    """
     return cylinder.setup(p, u_inf=(0.0, 0.0))
 
 

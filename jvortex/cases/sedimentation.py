@@ -53,6 +53,9 @@ def u_ref(p) -> float:
 
 
 def make_grid(p) -> Grid:
+    r"""The unbounded grid with spacing :math:`h = d/\text{resolution}` covering the container's inner box
+    :math:`[0, W] \times [0, H]` and ``wall + margin`` cells on every side of it.
+    """
     h = p["d"] / p["resolution"]
     pad = (p["wall"] + p["margin"]) * h
     lower = (-pad, -pad)

@@ -53,10 +53,23 @@ QUICK = {"resolution": 16, "t_end": 0.08}
 
 
 def setup(p):
+    r"""One free disc released from rest at ``(x0, y0)`` in the closed container of
+    :mod:`jvortex.cases.sedimentation` (2 x 6, d = 0.25, :math:`\rho_s = 1.25`, :math:`\nu = 0.1`,
+    g = 981, cgs; Glowinski et al. 2001).
+    """
     return sedimentation.setup(p, [(p["x0"], p["y0"])])
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""The settling disc at d/h = 16 (``quick``: to t = 0.08 s, centred start only).
+
+    Checks: :math:`Re_\max = U_\max d/\nu` within 3 % of 17.3 (Glowinski et al. 2001; Wan & Turek
+    2006, as quoted by other suites); a start ``x_offset`` off the axis drifts towards it; and
+    Wachs's (2009) confined cylinder (channel 4d, :math:`\rho_s/\rho_f = 1.5`): the terminal Reynolds
+    number, the mean of :math:`|V_y|d/\nu` over the last 40 % of the run, within 3 % of 259.5 (the
+    table also gives :math:`C_D = (\rho_s/\rho_f - 1)g\pi d/(2U^2)`). ``quick`` checks that the disc
+    falls and stays on the axis. Draws ``<outdir>/settling-disk.png`` and ``settling-disk-vorticity.png``.
+    """
     p = CASE.params(QUICK if quick else FULL)
     runs = {}
     starts = (("centred", p["x0"]), ("off-centre", p["x0"] - p["x_offset"]))

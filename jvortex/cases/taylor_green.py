@@ -28,11 +28,17 @@ TOL = {64: 1e-2, 32: 4e-2}
 
 
 def exact(grid, t, nu):
+    r"""The Taylor-Green vorticity :math:`\omega = 2\sin x\sin y\,e^{-2\nu t}` on the nodes of ``grid``
+    (Taylor & Green 1937).
+    """
     X, Y = grid.mesh()
     return 2 * np.sin(X) * np.sin(Y) * np.exp(-2 * nu * t)
 
 
 def setup(p) -> Setup:
+    r"""The Taylor-Green vortex of :func:`exact` at :math:`t = 0` on the periodic ``n``-squared box
+    :math:`[0, 2\pi)^2`; the step is at most ``dt``, shortened to end on ``t_end``.
+    """
     n = p["n"]
     grid = Grid((n, n), 0.0, 2 * math.pi, "periodic")
     config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], remesh=p["remesh"], max_shift=p["max_shift"])
@@ -43,6 +49,10 @@ def setup(p) -> Setup:
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""The Taylor-Green decay at 64 squared (``quick``: 32 squared), :math:`\Delta t = 0.1`, to t = 1,
+    for :math:`\nu = 0.01` and 0.05: the relative L2 vorticity error against :func:`exact` must be at
+    most 1e-2 (4e-2 at 32 squared). Draws ``<outdir>/taylor-green.png``.
+    """
     n = 32 if quick else 64
     checks, rows = [], []
     fig, axes = figure(1, 2, figsize=(10, 4))

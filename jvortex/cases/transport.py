@@ -40,6 +40,11 @@ TOL_PROFILE = {False: (0.01, 0.05), True: (0.05, 0.08)}  # quick -> (CFL <= 0.5,
 
 
 def exact(grid, t, p):
+    r"""``(omega, centre)``: the Lamb-Oseen vortex carried by :math:`U_\infty` on the periodic box, with
+    centre :math:`c = (x_0 + U_\infty t) \bmod L` and
+    :math:`\omega = \frac{\Gamma}{4\pi\nu(t_0 + t)}e^{-|x - c|^2/(4\nu(t_0 + t))}`, :math:`|x - c|` the
+    distance to the nearest periodic image of the centre.
+    """
     X, Y = grid.mesh()
     L = np.asarray(grid.length)
     c = (np.asarray(p["x0"]) + np.asarray(U_INF) * t) % L
@@ -60,6 +65,13 @@ def centroid(grid, omega):
 
 
 def setup(p) -> Setup:
+    r"""The vortex of :func:`exact` at :math:`t = 0` in the stream :math:`U_\infty = (1, 1/2)`.
+
+    The step is at most the Lagrangian-CFL limit at ``cfl``
+    (:func:`jvortex.solver.dt_limits`), shortened to end on ``t_end``; the stencil reach is
+    :math:`M = \max(2, \lceil 1.1\max|u - \bar u|\,\Delta t/h + \tfrac12\rceil)`, enough for the
+    vortex's own velocity over one step (the common shift :math:`U_\infty\Delta t` costs nothing).
+    """
     n = p["n"]
     grid = Grid((n, n), 0.0, 2 * math.pi, "periodic")
     probe = solver.Config(grid, kernel=p["kernel"], remesh="stencil", max_shift=2)
@@ -77,6 +89,11 @@ def setup(p) -> Setup:
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    """Every kernel (M4', Λ4,2, Λ6,4) at Lagrangian CFL 0.1, 0.25, 0.5 and 1, 128 squared (``quick``:
+    64 squared), RK4: the centroid (:func:`centroid`) within 0.05 h of the exact position at every
+    save, and the relative L2 profile error after one crossing at most 1 % up to CFL 0.5 and 5 % at
+    CFL 1 (quick: 5 % and 8 %), without stencil overflow. Draws ``<outdir>/transport.png``.
+    """
     n = 64 if quick else 128
     checks, rows = [], []
     fig, axes = figure(1, 2, figsize=(12, 4.5))

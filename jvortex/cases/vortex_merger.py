@@ -19,6 +19,11 @@ from .base import Case, Setup, steps_for
 
 
 def setup(p) -> Setup:
+    r"""Two Gaussian vortices :math:`\omega = \frac{\Gamma}{\pi a^2}e^{-|x - x_\pm|^2/a^2}` at
+    :math:`x_\pm = (\pm b/2, 0)` (``core`` = a, ``separation`` = b) on an unbounded ``n``-squared box
+    :math:`[-L, L]^2`; the step is at most both :func:`jvortex.solver.stable_dt` at ``cfl`` and
+    ``dt_max``, shortened to end on ``t_end`` in 20 saves.
+    """
     n, L = p["n"], p["half_width"]
     grid = Grid((n, n), -L, L, "unbounded")
     config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], remesh=p["remesh"], max_shift=p["max_shift"])

@@ -8,7 +8,7 @@
     XDMF companion for ParaView and a PNG of the last snapshot.
     ``jvortex run --from results.h5`` reruns the configuration stored in a
     run file; ``--resume`` continues it from its last complete chunk.
-``jvortex plot RESULTS.h5 [--index I]`` / ``jvortex animate RESULTS.h5 [--out F.gif]``
+``jvortex plot RESULTS.h5 [--index I]`` / ``jvortex animate RESULTS.h5 [--out F.gif] [--start I] [--stride K]``
     a snapshot with the bodies and the force history / a film of the vorticity.
 ``jvortex repair RESULTS.h5``
     rewrites the file of a killed run as a clean HDF5 file (ParaView).
@@ -144,7 +144,7 @@ def _cmd_plot(args):
 def _cmd_animate(args):
     from . import plotting
 
-    print(plotting.animate_run(args.results, out=args.out, fps=args.fps, stride=args.stride))
+    print(plotting.animate_run(args.results, out=args.out, fps=args.fps, stride=args.stride, start=args.start))
     return 0
 
 
@@ -226,6 +226,7 @@ def build_parser():
     a.add_argument("--out", default=None, help=".gif or .mp4 (default: beside the run file, .gif)")
     a.add_argument("--fps", type=int, default=10)
     a.add_argument("--stride", type=int, default=1, help="every stride-th snapshot")
+    a.add_argument("--start", type=int, default=0, help="the first snapshot (default 0)")
     rp = sub.add_parser("repair", help="make the file of a killed run readable by ParaView / plain HDF5")
     rp.add_argument("results")
     v = sub.add_parser("validate", help="compare a case with its published/analytic reference")

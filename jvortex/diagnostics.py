@@ -39,7 +39,12 @@ def impulse(grid: Grid, omega):
 
 
 def make_diagnostics(grid: Grid, velocity=None):
-    """Return ``diagnostics(omega, dt) -> dict`` of the quantities in :data:`DIAGNOSTICS`.
+    r"""Return ``diagnostics(omega, dt) -> dict`` of the quantities in :data:`DIAGNOSTICS`.
+
+    By node sums with :math:`v = h^d`: circulation :math:`\sum_j\omega_j v`, impulse
+    (:func:`impulse`), enstrophy :math:`\sum_j|\omega_j|^2 v`, energy
+    :math:`\tfrac12\sum_j|u_j|^2 v` of the induced velocity (without :math:`U_\infty`),
+    :math:`\max|\omega|` and the Lagrangian CFL number :math:`\Delta t\max|\partial_j u_i|`.
 
     ``velocity`` is the closure of :func:`~jvortex.poisson.make_velocity_solver`
     (built here when not given).

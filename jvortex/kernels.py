@@ -42,7 +42,11 @@ __all__ = ["Kernel", "KERNELS", "get_kernel"]
 
 @dataclasses.dataclass(frozen=True)
 class Kernel:
-    """A remeshing kernel: ``W(x)`` for ``x`` in grid units.
+    r"""A remeshing kernel: ``W(x)`` for ``x`` in grid units.
+
+    Even, interpolating (:math:`W(0) = 1`, :math:`W(j) = 0` for integers :math:`j \ne 0`) and
+    moment-preserving, :math:`\sum_j (x - j)^m W(x - j) = \delta_{m0}` for :math:`m \le` ``order``
+    (M4': Monaghan 1985; :math:`\Lambda_{p,r}`: Cottet, Etancelin, Perignon & Picard 2014).
 
     Attributes:
       name: registry name.
@@ -198,7 +202,14 @@ _ALIASES = {"m4'": "m4p", "m6p": "lambda42", "m6'": "lambda42", "lambda21": "m4p
 
 
 def get_kernel(kernel: str | Kernel) -> Kernel:
-    """Look a kernel up by name (or pass a :class:`Kernel` through)."""
+    """Look a kernel up by name (or pass a :class:`Kernel` through).
+
+    Names are those of :data:`KERNELS` (``linear``, ``m4p``, ``lambda42``, ``lambda64``) and the
+    aliases ``hat``, ``m4'``/``lambda21`` and ``m6p``/``m6'``.
+
+    Raises:
+      ValueError: for an unknown name; the message lists the allowed ones.
+    """
     if isinstance(kernel, Kernel):
         return kernel
     name = _ALIASES.get(str(kernel).lower(), str(kernel).lower())

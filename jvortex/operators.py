@@ -65,11 +65,12 @@ def _fd_derivative(f, axis, h, periodic=False):
 
 
 def make_gradient(grid: Grid):
-    """Return ``grad(f) -> (..., ndim, *shape)``: derivatives of each field along each axis.
+    r"""Return ``grad(f) -> (..., ndim, *shape)``: derivatives of each field along each axis.
 
-    Spectral when every axis is periodic, fourth-order centred finite
-    differences otherwise (cubic-extrapolated ghost nodes at unbounded edges,
-    wrap on periodic axes).
+    Spectral (:math:`\widehat{\partial_a f} = i k_a\hat f`, Nyquist mode dropped) when every axis
+    is periodic, the fourth-order centred finite difference
+    :math:`(8(f_{i+1} - f_{i-1}) - (f_{i+2} - f_{i-2}))/(12h)` otherwise (cubic-extrapolated
+    ghost nodes at unbounded edges, wrap on periodic axes).
     """
     axes = tuple(range(-grid.ndim, 0))
     if grid.all_periodic:

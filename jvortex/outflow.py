@@ -31,7 +31,11 @@ __all__ = ["damping_mask"]
 
 
 def damping_mask(grid: Grid, width: int) -> np.ndarray | None:
-    """The multiplicative damping factor ``(1 - s^2)`` on the grid, or ``None`` for ``width == 0``.
+    r"""The multiplicative damping factor :math:`1 - s^2` on the grid, or ``None`` for ``width == 0``.
+
+    :math:`s = \max_a \max(0, w - d_a)/w` over the unbounded axes :math:`a`, with :math:`d_a` the
+    distance in cells to the nearer edge along :math:`a` and :math:`w` = ``width``: 1 inside, 0 on
+    the box edge. A numpy array of ``grid.shape``.
 
     Raises:
       ValueError: for a negative width or one that leaves no interior.

@@ -86,6 +86,13 @@ def penalized_velocity(u, chis, ubars, lam_dt):
 def make_penalization(grid: Grid, smoothing: float = 1.5, shift: float = 1.0):
     r"""Return ``penalize(u, bodies, t, lam, dt) -> (d_omega, forces, torques)``.
 
+    One implicit Brinkman update (Angot, Bruneau & Fabrie 1999; in vorticity form Coquerelle &
+    Cottet 2008) with the masks :math:`\chi_i = H_\varepsilon(\phi_i - s\varepsilon)` (``shift`` = s):
+    :math:`d\omega = \nabla\times(u_\lambda - u)` with :math:`u_\lambda` of
+    :func:`penalized_velocity`, and each body's momentum-exchange force
+    :math:`F_i = \int\lambda\chi_i(u_\lambda - \bar u_i)\,dx + \frac{d}{dt}\int\chi_i\bar u_i\,dx`
+    and torque (module docstring).
+
     Args (of the closure):
       u: the flow velocity ``(d, *grid.shape)`` including :math:`U_\infty`.
       bodies: a tuple of :class:`~jvortex.bodies.Body`.
@@ -96,10 +103,10 @@ def make_penalization(grid: Grid, smoothing: float = 1.5, shift: float = 1.0):
     With ``inertia=False`` the terms :math:`|S_i|\dot{\bar V}_i` and
     :math:`J_i\dot\Omega_i` are left out (repeated updates in one step add
     them once). ``phis``: the bodies' level sets on the grid at ``t``, when
-    the caller has them already (the free-body update does). Returns the vorticity correction :math:`\nabla\times(u_\lambda - u)`, the
-    forces ``(n_bodies, d)`` and torques (2-D: ``(n_bodies,)``) of the
-    module docstring. ``smoothing`` is :math:`\varepsilon/h`, the half-width
-    of the smoothed Heaviside in grid spacings.
+    the caller has them already (the free-body update does). Returns the
+    vorticity correction :math:`\nabla\times(u_\lambda - u)`, the forces ``(n_bodies, d)`` and
+    torques (2-D: ``(n_bodies,)``) of the module docstring. ``smoothing`` is
+    :math:`\varepsilon/h`, the half-width of the smoothed Heaviside in grid spacings.
     """
     nd = grid.ndim
     curl = make_curl(grid)

@@ -214,11 +214,11 @@ def plot_run(path: str, index: int = -1, out: str | None = None) -> str:
     return save(fig, out or os.path.splitext(path)[0] + ".png")
 
 
-def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 1) -> str:
+def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 1, start: int = 0) -> str:
     """Write an animation of a run file's vorticity snapshots with the bodies' outlines.
 
     ``out`` ends in ``.gif`` (Pillow, default ``<run>.gif``) or ``.mp4``
-    (needs ``ffmpeg`` on the PATH); every ``stride``-th snapshot, ``fps``
+    (needs ``ffmpeg`` on the PATH); every ``stride``-th snapshot from index ``start``, ``fps``
     frames per second, one colour scale for the whole film (the largest
     |omega| of the frames). Returns the path written.
     """
@@ -235,7 +235,8 @@ def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 
         raise ValueError(f"out={out!r}: .mp4 needs ffmpeg on the PATH, which this machine lacks; write a .gif")
     data, setup = _run_context(path)
     grid = setup.config.grid
-    frames = list(range(0, data["omega"].shape[0], int(stride)))
+    start = _index(data, start, path)
+    frames = list(range(start, data["omega"].shape[0], int(stride)))
     omega = data["omega"]
     if grid.ndim == 3:
         mid = grid.shape[2] // 2
@@ -243,7 +244,7 @@ def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 
     else:
         vmax = setup.extras.get("vmax") or float(np.abs(omega[frames]).max()) or 1.0
     fig, ax = figure(figsize=(8, 4.5) if grid.length[0] >= grid.length[1] else (4.5, 8))
-    fig.colorbar(vorticity_image(ax, grid, omega[0], vmax=vmax), ax=ax, shrink=0.85)
+    fig.colorbar(vorticity_image(ax, grid, omega[frames[0]], vmax=vmax), ax=ax, shrink=0.85)
 
     def draw(k):
         ax.clear()

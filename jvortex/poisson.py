@@ -47,7 +47,13 @@ UNBOUNDED_ORDERS = {2: (2, 4, 6), 3: (2, 4)}
 
 
 def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.0):
-    """Return the pure closure ``velocity(omega) -> u`` for ``grid``.
+    r"""Return the pure closure ``velocity(omega) -> u`` for ``grid``: :math:`u = \nabla\times\psi`,
+    :math:`-\Delta\psi = \omega` (without :math:`U_\infty`).
+
+    Periodic grids: :math:`\hat u = i\,k\times\hat\omega/|k|^2`, exact. Unbounded grids:
+    :math:`u = K_\varepsilon * \omega` by the zero-padded FFT convolution of Hockney & Eastwood
+    (1988) with the regularised kernels of Hejlesen et al. (2013) (formulas in the module
+    docstring), error :math:`O(\varepsilon^{2m})`.
 
     Args:
       grid: the grid; all axes periodic, or all unbounded.

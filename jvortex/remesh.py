@@ -76,11 +76,13 @@ __all__ = ["Remesher", "make_remesher", "METHODS", "stencil_overflow"]
 
 @dataclasses.dataclass(frozen=True)
 class Remesher:
-    """The pair of pure closures built by :func:`make_remesher`.
+    r"""The pair of pure closures built by :func:`make_remesher`.
 
-    ``remesh(q, disp)`` and ``interpolate(f, disp)`` take fields with any
-    leading component axes, ``(..., *grid.shape)``, and a displacement of shape
-    ``(ndim, *grid.shape)``.
+    ``remesh``: :math:`q_j = \sum_p q_p \prod_a W((x_{p,a} - x_{j,a})/h)`; ``interpolate``:
+    :math:`f_p = \sum_j f_j \prod_a W((x_{p,a} - x_{j,a})/h)` at the particles
+    :math:`x_p = x_i + d_i` (its transpose). ``remesh(q, disp)`` and ``interpolate(f, disp)``
+    take fields with any leading component axes, ``(..., *grid.shape)``, and a displacement of
+    shape ``(ndim, *grid.shape)``.
     """
 
     remesh: Callable
@@ -91,7 +93,12 @@ class Remesher:
 
 
 def make_remesher(grid: Grid, kernel: str | Kernel = "m4p", method: str = "stencil", max_shift: int = 2) -> Remesher:
-    """Build remeshing and interpolation closures for ``grid``.
+    r"""Build remeshing and interpolation closures for ``grid``.
+
+    Remeshing spreads particle strengths onto the nodes with the tensor-product kernel,
+    :math:`q_j = \sum_p q_p \prod_a W((x_{p,a} - x_{j,a})/h)`, conserving :math:`\sum_j q_j` and the
+    moments up to the kernel's order; interpolation is its transpose (Cottet & Koumoutsakos
+    2000). The stencil and scatter forms agree to round-off.
 
     Args:
       grid: the grid.
@@ -135,7 +142,10 @@ def _bulk_shift(s):
 
 
 def stencil_overflow(grid: Grid, disp, max_shift: int):
-    """True where the stencil form cannot represent ``disp`` (beyond ``max_shift`` cells)."""
+    r"""Whether the stencil form cannot represent ``disp``: :math:`\max_{i,a}|d_{i,a}/h - n_a| > M`,
+    with :math:`n_a` the common integer shift (the rounded mean of :math:`d_a/h`) and
+    :math:`M` = ``max_shift``. A scalar boolean; traceable.
+    """
     s = _cells(grid, disp)
     n0 = _bulk_shift(s)
     excursion = jnp.abs(s - n0.reshape((-1,) + (1,) * grid.ndim).astype(s.dtype))

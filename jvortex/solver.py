@@ -434,7 +434,27 @@ def _operators(config: Config):
 
 
 def make_step(config: Config):
-    """Return the pure ``step(state, params) -> state`` for ``config``."""
+    r"""Return the pure ``step(state, params) -> state`` for ``config``: one step of :math:`\Delta t`.
+
+    The splitting of the module docstring (remeshed vortex method: Cottet & Koumoutsakos 2000;
+    penalization in vorticity form: Coquerelle & Cottet 2008): with free bodies, their
+    collision, projection and gravity update (:mod:`jvortex.coupling`); with bodies,
+    ``config.penalization_iterations`` updates
+    :math:`\omega \leftarrow \omega + \nabla\times(u_\lambda - u)` at the poses of :math:`t^n`
+    (the forces summed over the updates, their inertia terms counted once);
+    :math:`\omega \leftarrow e^{\nu\Delta t\Delta/2}\omega`;
+    Runge-Kutta transport of particles born on the nodes, every stage remeshing them and solving
+    :math:`u = U_\infty + \nabla\times(-\Delta)^{-1}\omega` on the grid (3-D: with stretching
+    :math:`(\omega\cdot\nabla)u`); remeshing; the second half diffusion; the outflow damping (its
+    impulse added to ``impulse_sink``); free bodies' poses :math:`X^{n+1} = X^n + \Delta t V^n`.
+    The stencil remesher's overflow of every stage is ORed into ``State.overflow``; non-finite
+    displacements make the vorticity NaN rather than being dropped.
+
+    Raises:
+      ValueError: (while tracing) for a ``u_inf`` of the wrong shape, bodies without ``lam``, a
+        state whose force arrays do not match ``params.bodies``, or free bodies with more than one
+        penalization update per step.
+    """
     grid = config.grid
     velocity, rm, diffuse, grad = _operators(config)
     nd = grid.ndim
@@ -785,7 +805,13 @@ def dt_limits(config: Config, omega, nu, u_inf=None, cfl: float = 0.5) -> dict:
 
 
 def stable_dt(config: Config, omega, nu, u_inf=None, cfl: float = 0.5) -> float:
-    """The largest stable time step: the minimum of :func:`dt_limits`."""
+    r"""The largest stable time step: the minimum of :func:`dt_limits`,
+    :math:`\Delta t = \min\big(C/\|\nabla u\|_\infty,\ h^2/(d_u\nu),\ 0.9(M - \tfrac12)h/\max|u - \bar u|\big)`
+    (the last two only where they apply).
+
+    Raises:
+      ValueError: when every limit is infinite (a flow at rest on a periodic grid).
+    """
     dt = min(dt_limits(config, omega, nu, u_inf, cfl).values())
     if not math.isfinite(dt):
         raise ValueError("stable_dt: the flow is at rest and diffusion is exact; choose dt yourself")

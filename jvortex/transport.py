@@ -26,14 +26,27 @@ __all__ = ["SCHEMES", "get_scheme", "rk_transport"]
 
 
 def get_scheme(name: str):
-    """The Butcher tableau ``(a, b, c)`` of an explicit Runge-Kutta scheme by name."""
+    """The Butcher tableau ``(a, b, c)`` of an explicit Runge-Kutta scheme by name.
+
+    ``euler`` (forward Euler), ``rk2`` (Heun: trapezoidal weights 1/2, 1/2) or ``rk4`` (the
+    classical fourth-order scheme, weights 1/6, 1/3, 1/3, 1/6).
+
+    Raises:
+      ValueError: for another name.
+    """
     if name not in SCHEMES:
         raise ValueError(f"scheme={name!r}: allowed values are {sorted(SCHEMES)}")
     return SCHEMES[name]
 
 
 def rk_transport(rates, omega0, dt, scheme: str, first_rates):
-    """Integrate particle positions and strengths over one step.
+    r"""Integrate particle positions and strengths over one step.
+
+    With the tableau :math:`(a, b)` of ``scheme`` and stage rates
+    :math:`k_i = \text{rates}(\Delta t\sum_{j<i} a_{ij}k^x_j,\ \omega_0 + \Delta t\sum_{j<i} a_{ij}k^q_j)`,
+    the step ends at :math:`d = \Delta t\sum_i b_i k^x_i`, :math:`q = \omega_0 + \Delta t\sum_i b_i k^q_i`
+    (particles start on the nodes; each stage's rates come from the remeshed particles, so the
+    stages are time-consistent: Cottet & Koumoutsakos 2000, ch. 7).
 
     Args:
       rates: ``rates(disp, q) -> (dx/dt, dq/dt)`` for particles displaced by

@@ -51,3 +51,16 @@ def test_validate_json_and_exit_status(tmp_path, capsys):
 def test_validate_case_without_reference_is_an_error(capsys):
     assert main(["validate", "vortex-merger"]) == 2
     assert "no reference" in capsys.readouterr().err
+
+
+def test_progress_bar_shows_time_rate_drag_and_cfl(tmp_path, capsys):
+    out = tmp_path / "w.h5"
+    assert main(["run", "cylinder-wake", "--set", "resolution=8", "--set", "x1=6", "--steps", "40",
+                 "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    last = err.replace("\r", "\n").strip().splitlines()[-1]
+    assert "40/40" in last and ("step/s" in last or "s/step" in last), last
+    for key in ("t=", "C_D=", "lcfl="):
+        assert key in last, last
+    cd = float(last.split("C_D=")[1].split(",")[0])
+    assert 0.5 < cd < 5.0, last

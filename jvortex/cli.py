@@ -242,6 +242,11 @@ def build_parser():
 
 
 def main(argv=None) -> int:
+    """The ``jvortex`` command: parse ``argv`` (default ``sys.argv[1:]``), run the subcommand, return the exit status.
+
+    A ``ValueError`` (bad input: the message names the argument, its value and
+    what is allowed) is printed as ``jvortex CMD: error: ...`` and gives 2.
+    """
     args = build_parser().parse_args(argv)
     handler = {"cases": _cmd_cases, "run": _cmd_run, "validate": _cmd_validate, "bench": _cmd_bench, "plot": _cmd_plot,
                "animate": _cmd_animate, "repair": _cmd_repair}[args.command]

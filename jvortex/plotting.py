@@ -11,6 +11,7 @@ __all__ = ["figure", "plot_vorticity", "plot_forces", "plot_trajectories", "save
 
 
 def figure(*args, **kwargs):
+    """``matplotlib.pyplot.subplots(*args, **kwargs)`` on the non-interactive Agg backend; returns ``(fig, axes)``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -20,6 +21,7 @@ def figure(*args, **kwargs):
 
 
 def save(fig, path):
+    """Write ``fig`` to ``path`` (110 dpi, tight box), creating the directories; close the figure; return ``path``."""
     import matplotlib.pyplot as plt
 
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)

@@ -13,6 +13,7 @@ bit, because it makes the same jitted calls on the same state.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 
@@ -87,7 +88,10 @@ def chunking(setup, max_steps: int | None = None) -> tuple[int, int]:
     return every, n_steps // every
 
 
+@functools.lru_cache(maxsize=16)
 def _chunk_fn(config, every):
+    """One chunk: ``every`` steps and one snapshot, jitted; cached per (Config, every), so runs of one
+    configuration in a process (a resume, a notebook, the tests) compile it once."""
     return jax.jit(make_simulate(config, every, every, save_fields=True))
 
 
@@ -113,6 +117,7 @@ def chunk_rows(config, state, traj, velocity_fn=None, u_inf=None) -> dict:
     return rows
 
 
+@functools.lru_cache(maxsize=16)
 def _velocity_fn(config):
     velocity = _operators(config)[0]
 

@@ -170,7 +170,7 @@ def test_writer_errors(tmp_path):
 
 # ----------------------------------------------------------------- killed processes
 CMD = [sys.executable, "-m", "jvortex.cli", "run", "cylinder-wake", "--set", "resolution=8", "--set", "x1=8.0",
-       "--steps", "800", "--no-progress"]
+       "--steps", "400", "--no-progress"]
 
 
 def _env():

@@ -173,8 +173,19 @@ CMD = [sys.executable, "-m", "jvortex.cli", "run", "cylinder-wake", "--set", "re
        "--steps", "400", "--no-progress"]
 
 
+_CACHE = {}
+
+
 def _env():
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    """The subprocesses' environment: float32 CPU JAX, and one persistent compilation cache for all of them
+    (the killed, the resumed and the reference run compile the same chunk once)."""
+    if "dir" not in _CACHE:
+        import tempfile
+
+        _CACHE["dir"] = tempfile.mkdtemp(prefix="jvortex-jax-cache-")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               JAX_COMPILATION_CACHE_DIR=_CACHE["dir"], JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+               JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0")
     env.pop("JAX_ENABLE_X64", None)
     return env
 

@@ -63,16 +63,18 @@ def _resolved_run(args):
         if args.target not in cases.names():
             raise ValueError(f"case={args.target!r}: not a built-in case or a run file; cases are {cases.names()}")
         resolved = runfile.resolve({"case": args.target})
-    sets = list(args.set)
+    resolved = runfile.apply_sets(resolved, args.set)
     if args.steps is not None:
         if args.steps < 1:
             raise ValueError(f"--steps {args.steps}: must be >= 1")
-        sets.append(f"steps={args.steps}")
+        runfile.set_entry(resolved, "steps", args.steps)
     if args.out is not None:
-        sets.append(f"output.path={json.dumps(args.out)}")
+        runfile.set_entry(resolved, "output.path", args.out)
+    elif args.from_ is not None and args.resume:
+        runfile.set_entry(resolved, "output.path", args.from_)  # --from F --resume continues F itself
     if args.velocity:
-        sets.append("output.velocity=true")
-    return runfile.apply_sets(resolved, sets)
+        runfile.set_entry(resolved, "output.velocity", True)
+    return runfile.resolve(resolved, source="the command line")
 
 
 def _cmd_run(args):
@@ -92,9 +94,12 @@ def _cmd_run(args):
     spec = output_spec(setup, velocity=resolved["output"]["velocity"])
     start = None
     if args.resume and os.path.exists(out):
-        stored = runfile.from_results(out)
+        stored = runfile.from_results(out, "--resume")
         diff = runfile.differences({**stored, "output": {**stored["output"], "path": None}},
                                    {**resolved, "output": {**resolved["output"], "path": None}})
+        with io.open_run(out) as f:
+            stored_config = json.loads(f.attrs["config"]) if "config" in f.attrs else {}
+        diff += [f"config.{d}" for d in runfile.differences(stored_config, json.loads(json.dumps(attrs["config"])))]
         if diff:
             raise ValueError(f"--resume {out!r}: the file was written by another configuration; it differs in\n  "
                              + "\n  ".join(diff))
@@ -104,6 +109,8 @@ def _cmd_run(args):
             print(f"jvortex run: resuming {out} at step {int(start.step)} (t = {float(start.t):.6g})",
                   file=sys.stderr)
     else:
+        if args.resume and not args.no_progress:
+            print(f"jvortex run: --resume: {out} does not exist yet; starting it", file=sys.stderr)
         if args.resume and args.force:
             raise ValueError("--resume and --force: choose one (continue the file, or overwrite it)")
         writer = io.RunWriter(out, cfg.grid, spec, attrs, force=args.force)

@@ -44,7 +44,8 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 
-__all__ = ["LAYOUT_VERSION", "RunWriter", "load", "open_run", "repair", "read_state", "write_xdmf", "is_clean"]
+__all__ = ["LAYOUT_VERSION", "RunWriter", "load", "open_run", "repair", "read_state", "write_xdmf", "is_clean",
+           "writer_alive"]
 
 LAYOUT_VERSION = 2
 
@@ -91,11 +92,39 @@ def is_clean(path: str) -> bool:
 
 
 def _counts(f) -> tuple[int, int, int]:
-    """``(chunks, saves, steps)`` completed according to the commit marker ``/chunks``."""
+    """``(chunks, saves, steps)`` completed according to the commit marker ``/chunks``.
+
+    A row is counted only once written: the marker's fill value is -1, so a
+    row that was allocated but not yet filled (a process stopped between the
+    two) ends the count.
+    """
     c = f["chunks"][...] if "chunks" in f else np.zeros((0, 2), np.int64)
-    if c.shape[0] == 0:
+    n = 0
+    while n < c.shape[0] and c[n, 0] >= 0 and c[n, 1] >= 0 and (n == 0 or np.all(c[n] >= c[n - 1])):
+        n += 1
+    if n == 0:
         return 0, 0, 0
-    return int(c.shape[0]), int(c[-1, 0]), int(c[-1, 1])
+    return n, int(c[n - 1, 0]), int(c[n - 1, 1])
+
+
+class _signals_held:
+    """Hold SIGINT/SIGTERM (``pthread_sigmask``) inside the block; pending ones are delivered at its end."""
+
+    def __enter__(self):
+        import signal
+
+        self.sigs = {signal.SIGINT, signal.SIGTERM}
+        try:
+            self.old = signal.pthread_sigmask(signal.SIG_BLOCK, self.sigs)
+        except (AttributeError, OSError, ValueError):  # no POSIX signal masks here
+            self.old = None
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self.old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, self.old)
 
 
 def _kind(name: str) -> str:
@@ -144,7 +173,7 @@ class RunWriter:
         self.f = None
         if resume:
             if not os.path.exists(path):
-                raise ValueError(f"resume: {path!r} does not exist")
+                raise ValueError(f"--resume: {path!r} does not exist")
             repair(path)
             f = h5py.File(path, "a", libver="latest")
             n_chunks, n_saves, n_steps = _counts(f)
@@ -153,10 +182,15 @@ class RunWriter:
                 kind = _kind(name)
                 if kind != "fixed" and f[name].shape[0] > counts[kind]:
                     f[name].resize(counts[kind], axis=0)  # a chunk cut off mid-write
-            missing = sorted(set(self.spec) - set(_datasets(f)))
-            if missing:
+            have = {n for n in _datasets(f) if _kind(n) != "fixed" and n != "chunks"}
+            missing, extra = sorted(set(self.spec) - have), sorted(have - set(self.spec))
+            wrong = sorted(n for n in set(self.spec) & have
+                           if f[n].dtype != self.spec[n][1] or f[n].shape[1:] != self._file_shape(n, self.spec[n][0]))
+            if missing or extra or wrong:
                 f.close()
-                raise ValueError(f"resume: {path!r} lacks the datasets {missing} that this run writes")
+                raise ValueError(f"--resume: {path!r} was written with other datasets than this run writes "
+                                 f"(missing {missing}, extra {extra}, other dtype or shape {wrong}); was it run in "
+                                 "another precision (JAX_ENABLE_X64) or configuration?")
             self.f = f
         else:
             if os.path.exists(path) and not force:
@@ -170,10 +204,12 @@ class RunWriter:
                 f.create_dataset(f"grid/{'xyz'[i]}", data=np.asarray(x, "f8"))
             for name, (shape, dtype) in self.spec.items():
                 fshape = self._file_shape(name, shape)
-                chunks = (1,) + fshape if name in ("omega", "velocity") else None
+                chunks = None
+                if name in ("omega", "velocity"):  # one snapshot (of one component) per HDF5 chunk
+                    chunks = (1,) * (1 + len(fshape) - grid.ndim) + fshape[len(fshape) - grid.ndim:]
                 f.create_dataset(name, (0,) + fshape, maxshape=(None,) + fshape, dtype=dtype, chunks=chunks or True,
                                  compression="gzip" if chunks else None, compression_opts=4 if chunks else None)
-            f.create_dataset("chunks", (0, 2), maxshape=(None, 2), dtype="i8", chunks=(256, 2))
+            f.create_dataset("chunks", (0, 2), maxshape=(None, 2), dtype="i8", chunks=(256, 2), fillvalue=-1)
             attrs = dict(attrs or {})
             attrs.setdefault("layout_version", LAYOUT_VERSION)
             for k, v in attrs.items():
@@ -181,6 +217,7 @@ class RunWriter:
             self.f = f
         self.f.swmr_mode = True
         self.f.flush()
+        self._lock = _hold_lock(path)
         self._xdmf()
 
     def _file_shape(self, name, shape):
@@ -195,11 +232,16 @@ class RunWriter:
     def append(self, rows: dict):
         """Append one chunk: ``rows`` maps every dataset of ``spec`` to its new rows (leading axis).
 
-        Saves, steps and state rows are extended first and the commit row
-        ``(saves, steps)`` of ``/chunks`` last, then the file is flushed and
-        the XDMF rewritten; a process killed in between leaves the chunk
-        uncounted.
+        Saves, steps and state rows are extended and flushed first, the
+        commit row ``(saves, steps)`` of ``/chunks`` last, flushed again, then
+        the XDMF is rewritten; a process killed in between leaves the chunk
+        uncounted. ``SIGINT`` and ``SIGTERM`` are held while it writes and
+        delivered when it is done.
         """
+        with _signals_held():
+            self._append(rows)
+
+    def _append(self, rows: dict):
         missing = set(self.spec) - set(rows)
         extra = set(rows) - set(self.spec)
         if missing or extra:
@@ -220,6 +262,7 @@ class RunWriter:
                 raise ValueError(f"rows[{name!r}]: {v.shape[0]} rows, other {kind} datasets got {added[kind]}")
             ds.resize(n0 + v.shape[0], axis=0)
             ds[n0:] = v
+        self.f.flush()  # the data reaches the file before the marker that counts it
         c = self.f["chunks"]
         c.resize(n_chunks + 1, axis=0)
         c[n_chunks] = (n_saves + added.get("saves", 0), n_steps + added.get("steps", 0))
@@ -230,15 +273,63 @@ class RunWriter:
         write_xdmf(self.path, f=self.f)
 
     def close(self):
+        """Close the file (it is then a clean HDF5 file) and release the writer's lock."""
         if self.f is not None:
             self.f.close()
             self.f = None
+        lock = getattr(self, "_lock", None)
+        if lock is not None:
+            lock.close()
+            self._lock = None
+            try:
+                os.remove(_lock_path(self.path))
+            except OSError:
+                pass
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _lock_path(path):
+    return path + ".lock"
+
+
+def _hold_lock(path):
+    """An exclusive ``flock`` on ``<run>.h5.lock`` for as long as the writer lives (the kernel drops it when the
+    process dies, so a stale lock file of a killed run does not block)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no guard
+        return None
+    fh = open(_lock_path(path), "w")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise ValueError(f"out={path!r}: another process is writing it ({_lock_path(path)} is locked)") from None
+    fh.write(str(os.getpid()))
+    fh.flush()
+    return fh
+
+
+def writer_alive(path: str) -> bool:
+    """Whether a live process holds the writer's lock of ``path``."""
+    try:
+        import fcntl
+    except ImportError:
+        return False
+    if not os.path.exists(_lock_path(path)):
+        return False
+    with open(_lock_path(path)) as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        fcntl.flock(fh, fcntl.LOCK_UN)
+    return False
 
 
 # ----------------------------------------------------------------- reading
@@ -278,6 +369,9 @@ def load(path: str) -> dict:
         def read(name):
             ds = f[name]
             kind = _kind(name)
+            if kind != "fixed" and ds.shape[0] < lim[kind]:
+                raise ValueError(f"path={path!r}: /{name} has {ds.shape[0]} rows but /chunks counts {lim[kind]} "
+                                 "complete ones; the file is damaged")
             return ds[...] if kind == "fixed" else ds[: lim[kind]]
 
         ndim = len(f["grid"])
@@ -299,9 +393,9 @@ def load(path: str) -> dict:
 def read_state(path: str, template):
     """The solver state at the end of the last complete chunk, shaped like ``template`` (a State).
 
-    ``omega`` comes from the last snapshot, every other leaf from ``/state``;
-    the values are cast to the template's dtypes (they were written in them,
-    so the state is bit-identical to the one the run had).
+    ``omega`` comes from the last snapshot, every other leaf from ``/state``,
+    each in the dtype it was written in, which must be the template's (so the
+    state is bit-identical to the one the run had).
     """
     import jax
     import jax.numpy as jnp
@@ -323,6 +417,9 @@ def read_state(path: str, template):
             if v.shape != np.shape(leaf):
                 raise ValueError(f"path={path!r}: state leaf {name!r} has shape {v.shape}, this run's has "
                                  f"{np.shape(leaf)}")
+            if v.dtype != np.dtype(leaf.dtype):
+                raise ValueError(f"path={path!r}: state leaf {name!r} was written as {v.dtype}, this run's is "
+                                 f"{np.dtype(leaf.dtype)} (another precision: JAX_ENABLE_X64?)")
             leaves.append(jnp.asarray(v, dtype=leaf.dtype))
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), leaves)
 
@@ -343,6 +440,9 @@ def repair(path: str) -> bool:
     the old one (atomic). Returns ``True`` if the file needed it, ``False``
     if it was already clean.
     """
+    if writer_alive(path):
+        raise ValueError(f"path={path!r}: a running jvortex process is still writing it; wait for it to end (or "
+                         "stop it) before repairing or resuming")
     if is_clean(path):
         return False
     tmp = path + ".repair.tmp"

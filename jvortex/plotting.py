@@ -159,10 +159,10 @@ def _bodies_at(setup, data, index):
     return tuple(at(b, kin, i, t) for i, b in enumerate(bodies))
 
 
-def _index(data, index, path):
+def _index(data, index, path, name="index"):
     n = data["omega"].shape[0]
     if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= index < n:
-        raise ValueError(f"index={index!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
+        raise ValueError(f"{name}={index!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
     return int(index) % n
 
 
@@ -237,7 +237,7 @@ def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 
         raise ValueError(f"out={out!r}: .mp4 needs ffmpeg on the PATH, which this machine lacks; write a .gif")
     data, setup = _run_context(path)
     grid = setup.config.grid
-    start = _index(data, start, path)
+    start = _index(data, start, path, "start")
     frames = list(range(start, data["omega"].shape[0], int(stride)))
     omega = data["omega"]
     if grid.ndim == 3:

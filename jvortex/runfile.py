@@ -32,7 +32,8 @@ import json
 import os
 import tomllib
 
-__all__ = ["TOP_KEYS", "OUTPUT_KEYS", "read_toml", "from_results", "resolve", "apply_sets", "differences", "setup"]
+__all__ = ["TOP_KEYS", "OUTPUT_KEYS", "read_toml", "from_results", "resolve", "apply_sets", "set_entry", "differences",
+           "setup"]
 
 #: top-level keys of a run file and what each is
 TOP_KEYS = {"case": "str: a built-in case (jvortex cases)", "steps": "int >= 1: stop after this many steps",
@@ -55,18 +56,23 @@ def read_toml(path: str) -> dict:
         raise ValueError(f"run file {path!r}: no such file") from None
     except tomllib.TOMLDecodeError as e:
         raise ValueError(f"run file {path!r}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise ValueError(f"run file {path!r}: cannot be read ({e.strerror or e})") from None
     return resolve(raw, source=f"run file {path!r}")
 
 
-def from_results(path: str) -> dict:
-    """The resolved configuration stored in a run file written by ``jvortex run`` (its ``run`` attribute)."""
+def from_results(path: str, what: str = "--from") -> dict:
+    """The resolved configuration stored in a run file written by ``jvortex run`` (its ``run`` attribute).
+
+    ``what`` names the argument in error messages (``--from``, ``--resume``).
+    """
     from .io import open_run
 
     with open_run(path) as f:
         if "run" not in f.attrs:
-            raise ValueError(f"--from {path!r}: has no 'run' attribute (not written by jvortex run)")
+            raise ValueError(f"{what} {path!r}: has no 'run' attribute (not written by jvortex run)")
         raw = json.loads(f.attrs["run"])
-    return resolve(raw, source=f"--from {path!r}")
+    return resolve(raw, source=f"{what} {path!r}")
 
 
 def resolve(raw: dict, source: str = "run configuration") -> dict:
@@ -160,32 +166,52 @@ def apply_sets(resolved: dict, items) -> dict:
     Keys: ``case``, ``steps``, ``output.path``, ``output.velocity``,
     ``params.<name>`` or a bare ``<name>`` of the case's parameters. Values
     are TOML values (``--set re=200``, ``--set output.velocity=true``,
-    ``--set x0=[1.0, 2.0]``); a bare word is a string.
+    ``--set x0=[1.0, 2.0]``); a bare word, or anything given for a text
+    parameter, is taken as the text itself. ``case=...`` is applied first:
+    the other keys then refer to the new case, whose parameters start from
+    its defaults (and whose default output path replaces the old case's).
     """
     from . import cases
 
-    raw = copy.deepcopy(resolved)
-    case = cases.get_case(raw["case"])
-    allowed = ["case", "steps"] + [f"output.{k}" for k in OUTPUT_KEYS] + [f"params.{k}" for k in case.defaults]
+    pairs = []
     for item in items or []:
         if "=" not in item:
-            raise ValueError(f"--set {item!r}: expected key=value")
-        key, text = (s.strip() for s in item.split("=", 1))
-        value = _parse_value(text)
+            raise ValueError(f"--set {item!r}: expected key=value, e.g. --set re=200")
+        key, text = (t.strip() for t in item.split("=", 1))
+        pairs.append((key, text))
+    raw = copy.deepcopy(resolved)
+    for key, text in pairs:
+        if key == "case":
+            if text not in cases.names():
+                raise ValueError(f"--set case={text!r}: not a built-in case; allowed cases are {cases.names()}")
+            output = dict(raw["output"])
+            if output.get("path") == os.path.join("runs", f"{raw['case']}.h5"):
+                output.pop("path")  # the old case's default: the new case has its own
+            raw = {"case": text, "steps": raw["steps"], "output": output}
+    case = cases.get_case(raw["case"])
+    allowed = ["case", "steps"] + [f"output.{k}" for k in OUTPUT_KEYS] + [f"params.{k}" for k in case.defaults]
+    for key, text in pairs:
+        if key == "case":
+            continue
         if key in case.defaults:
             key = f"params.{key}"
         if key not in allowed:
             raise ValueError(f"--set {key}: unknown key; allowed keys are {allowed}")
-        if key == "case":
-            raw = {"case": value, "steps": raw["steps"], "output": raw["output"]}  # a new case: its own defaults
-            case = cases.get_case(value) if value in cases.names() else case
-            continue
-        if "." in key:
-            group, sub = key.split(".", 1)
-            raw.setdefault(group, {})[sub] = value
-        else:
-            raw[key] = value
+        value = _parse_value(text)
+        is_text = key == "output.path" or (key.startswith("params.") and isinstance(case.defaults[key[7:]], str))
+        if is_text and not isinstance(value, str):
+            value = text  # e.g. a kernel or a path that looks like a number
+        set_entry(raw, key, value)
     return resolve(raw, source="--set")
+
+
+def set_entry(raw: dict, key: str, value):
+    """Set ``key`` (``steps``, ``output.path``, ``params.re``, ...) of a configuration dict to ``value``."""
+    if "." in key:
+        group, sub = key.split(".", 1)
+        raw.setdefault(group, {})[sub] = value
+    else:
+        raw[key] = value
 
 
 def differences(a: dict, b: dict, prefix: str = "") -> list[str]:
@@ -210,6 +236,15 @@ def setup(resolved: dict):
 
     case = cases.get_case(resolved["case"])
     s = case.setup(dict(resolved["params"]))
-    if resolved["steps"] is not None:
-        s.n_steps = int(resolved["steps"])
+    steps = resolved["steps"]
+    if steps is not None:
+        steps = int(steps)
+        if steps < s.save_every:
+            s.save_every = steps  # one chunk, one snapshot at the end
+        elif steps % s.save_every:
+            lo = s.save_every * (steps // s.save_every)
+            raise ValueError(f"steps = {steps}: case {case.name!r} saves a snapshot every {s.save_every} steps "
+                             f"(one chunk each), so steps must be below {s.save_every} or a multiple of it, e.g. "
+                             f"{lo} or {lo + s.save_every}")
+        s.n_steps = steps
     return s

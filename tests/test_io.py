@@ -18,7 +18,7 @@ from jvortex.runner import chunking, output_spec, run_setup
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _dkt(steps=40):
+def _dkt(steps=180):
     """The DKT case at its smallest: two free discs, collisions, walls (every kind of state leaf)."""
     resolved = runfile.apply_sets(runfile.resolve({"case": "dkt"}), ["resolution=10", f"steps={steps}"])
     return resolved, runfile.setup(resolved)
@@ -137,7 +137,7 @@ def test_resume_is_bit_for_bit(tmp_path):
 
 def test_partial_chunk_is_not_counted(tmp_path):
     """Rows written after the last commit marker (a chunk cut off) are invisible to load and dropped on resume."""
-    resolved, s = _dkt(20)
+    resolved, s = _dkt(90)
     path = tmp_path / "cut.h5"
     _write(path, resolved, s)
     n = io.load(str(path))["t"].shape[0]
@@ -153,8 +153,34 @@ def test_partial_chunk_is_not_counted(tmp_path):
         assert w.f["series/t"].shape[0] == (n - 1) * every
 
 
+def test_an_allocated_but_unwritten_commit_row_is_not_counted(tmp_path):
+    """A stop between allocating a /chunks row and filling it (the fill value -1) must not count the chunk,
+    let alone reset the counts to zero."""
+    resolved, s = _dkt(90)
+    path = tmp_path / "alloc.h5"
+    _write(path, resolved, s)
+    with h5py.File(path, "a", libver="latest") as f:
+        f["chunks"].resize(f["chunks"].shape[0] + 1, axis=0)  # allocated, never written
+        assert f["chunks"][-1].tolist() == [-1, -1]
+    data = io.load(str(path))
+    assert data["complete_chunks"] == 2 and data["t"].shape[0] == 2
+    with io.RunWriter(str(path), s.config.grid, output_spec(s), resume=True) as w:
+        assert w.counts == (2, 2, 90) and w.f["omega"].shape[0] == 2
+
+
+def test_a_live_writer_blocks_repair_resume_and_a_second_writer(tmp_path):
+    resolved, s = _dkt(90)
+    path = str(tmp_path / "live.h5")
+    with io.RunWriter(path, s.config.grid, output_spec(s), {"run": resolved}):
+        assert io.writer_alive(path)
+        for call in (lambda: io.repair(path), lambda: io.RunWriter(path, s.config.grid, output_spec(s), resume=True)):
+            with pytest.raises(ValueError, match="still writing"):
+                call()
+    assert not io.writer_alive(path) and not os.path.exists(path + ".lock")
+
+
 def test_writer_errors(tmp_path):
-    resolved, s = _dkt(20)
+    resolved, s = _dkt(90)
     spec = output_spec(s)
     blocker = tmp_path / "a_file"
     blocker.write_text("")

@@ -78,6 +78,31 @@ def test_unknown_set_key_is_refused(tmp_path, capsys):
     assert "bogus" in err and "allowed keys" in err
 
 
+def test_set_case_first_then_its_keys():
+    r = runfile.resolve({"case": "cylinder-wake", "params": {"re": 150.0}})
+    r2 = runfile.apply_sets(r, ["n=32", "case=lamb-oseen"])  # case= applies first, whatever its place
+    assert r2["case"] == "lamb-oseen" and r2["params"]["n"] == 32
+    assert r2["output"]["path"] == os.path.join("runs", "lamb-oseen.h5")  # not the old case's default
+    assert "re" not in r2["params"]
+    with pytest.raises(ValueError, match="not a built-in case"):
+        runfile.apply_sets(r, ["case=nope"])
+    r3 = runfile.apply_sets(runfile.resolve({"case": "taylor-green"}), ["kernel=lambda42", "output.path=1e3"])
+    assert r3["params"]["kernel"] == "lambda42" and r3["output"]["path"] == "1e3"  # text stays text
+
+
+def test_steps_must_fit_the_snapshot_interval():
+    r = runfile.apply_sets(runfile.resolve({"case": "vortex-merger"}), ["n=32"])
+    se = runfile.setup(r).save_every
+    assert se >= 2
+    bad = 2 * se + 1
+    with pytest.raises(ValueError, match=rf"steps = {bad}: case 'vortex-merger' saves a snapshot every {se} steps.*"
+                                         rf" {2 * se} or {3 * se}"):
+        runfile.setup(runfile.apply_sets(r, [f"steps={bad}"]))
+    s = runfile.setup(runfile.apply_sets(r, [f"steps={se - 1}"]))  # below the interval: one chunk
+    assert (s.n_steps, s.save_every) == (se - 1, se - 1)
+    assert runfile.setup(runfile.apply_sets(r, [f"steps={2 * se}"])).n_steps == 2 * se
+
+
 def test_toml_run_from_and_resume_refusal(tmp_path, capsys):
     """A TOML run writes its resolved configuration; --from reproduces it; --resume refuses another configuration."""
     out = tmp_path / "w.h5"

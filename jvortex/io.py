@@ -32,7 +32,9 @@ moment (even by ``SIGKILL``) leaves a file in which the rows counted by
 ``/chunks`` are complete; :func:`load` reads exactly those. A file whose
 writer died is still marked "open for writing", so plain HDF5 readers
 (ParaView) refuse it until :func:`repair` (``jvortex repair FILE``, also
-done by ``jvortex run --resume``) rewrites it as a clean file.
+done by ``jvortex run --resume``) rewrites it as a clean file. A writer holds
+an exclusive ``flock`` on ``<run>.h5.lock`` while it lives, so that repair,
+resume and a second writer refuse a file that is still being written.
 """
 
 from __future__ import annotations

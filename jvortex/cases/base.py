@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 import jax
 
-__all__ = ["Case", "Setup", "Check", "Validation", "parse_overrides", "steps_for", "x64"]
+__all__ = ["Case", "Setup", "Check", "Validation", "steps_for", "x64"]
 
 
 @contextlib.contextmanager
@@ -149,17 +149,6 @@ def _coerce(default, value, key):
     except ValueError:
         raise ValueError(f"--set {key}={value!r}: expected a value of type {type(default).__name__}") from None
     return value
-
-
-def parse_overrides(items) -> dict:
-    """``["a=1", "b=x"] -> {"a": "1", "b": "x"}`` with a clear error for malformed items."""
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise ValueError(f"--set {item!r}: expected key=value")
-        k, v = item.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
 
 
 def steps_for(t_end: float, dt_max: float, n_saves: int = 10):

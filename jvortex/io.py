@@ -351,8 +351,14 @@ def _attrs(f) -> dict:
     return out
 
 
-def load(path: str) -> dict:
+def load(path: str, snapshots=None) -> dict:
     """Read a run file into numpy arrays, in jvortex's axis order.
+
+    ``snapshots`` (``None``: all) selects which snapshots of the fields
+    (``omega``, ``velocity``) are read: an index or a slice over the complete
+    snapshots, so a picture of one snapshot of a long run does not read the
+    others; ``t``, ``step`` and everything else are always read whole, and
+    ``snapshot_index`` gives the selected rows' indices.
 
     Returns a dict with ``t``, ``step``, ``omega`` (``(n_saves, nx, ny)`` in
     2-D, ``(n_saves, 3, nx, ny, nz)`` in 3-D), ``velocity`` (or ``None``),
@@ -377,8 +383,29 @@ def load(path: str) -> dict:
             return ds[...] if kind == "fixed" else ds[: lim[kind]]
 
         ndim = len(f["grid"])
-        out = {"t": read("t"), "step": read("step"), "omega": from_file_order(read("omega"), ndim),
-               "velocity": from_file_order(read("velocity"), ndim) if "velocity" in f else None,
+        rows = list(range(n_saves))
+        if snapshots is not None:
+            if isinstance(snapshots, slice):
+                rows = rows[snapshots]
+            else:
+                try:
+                    rows = [rows[snapshots]]
+                except (IndexError, TypeError):
+                    raise ValueError(f"snapshots={snapshots!r}: {path!r} holds {n_saves} complete snapshots; give "
+                                     f"an index in {-n_saves} .. {n_saves - 1} or a slice") from None
+
+        def fields(name):
+            ds = f[name]
+            if ds.shape[0] < n_saves:
+                read(name)  # raises: damaged
+            if rows == list(range(n_saves)):
+                return from_file_order(ds[:n_saves], ndim)
+            if rows and any(b <= a for a, b in zip(rows, rows[1:])):
+                return from_file_order(np.stack([ds[r] for r in rows]), ndim)
+            return from_file_order(ds[rows] if rows else np.zeros((0,) + ds.shape[1:], ds.dtype), ndim)
+
+        out = {"t": read("t"), "step": read("step"), "omega": fields("omega"),
+               "velocity": fields("velocity") if "velocity" in f else None, "snapshot_index": np.asarray(rows, int),
                "grid": [f["grid"][a][...] for a in "xyz"[:ndim]],
                "diagnostics": {k: read(f"diagnostics/{k}") for k in f.get("diagnostics", {})},
                "complete_chunks": n_chunks}

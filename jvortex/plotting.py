@@ -132,11 +132,11 @@ def plot_trajectories(grid, omega, series, bodies, path, title=None, free=None, 
 
 
 # ----------------------------------------------------------------- pictures of a run file
-def _run_context(path):
-    """``(data, setup)``: a run file's arrays (:func:`jvortex.io.load`) and the setup that wrote it."""
+def _run_context(path, snapshots=None):
+    """``(data, setup)``: a run file's arrays (:func:`jvortex.io.load`, the selected snapshots) and its setup."""
     from . import io, runfile
 
-    data = io.load(path)
+    data = io.load(path, snapshots)
     if data["complete_chunks"] == 0:
         raise ValueError(f"path={path!r}: holds no complete chunk yet (nothing to draw)")
     run = data["attrs"].get("run")
@@ -159,13 +159,6 @@ def _bodies_at(setup, data, index):
     return tuple(at(b, kin, i, t) for i, b in enumerate(bodies))
 
 
-def _index(data, index, path, name="index"):
-    n = data["omega"].shape[0]
-    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= index < n:
-        raise ValueError(f"{name}={index!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
-    return int(index) % n
-
-
 def plot_run(path: str, index: int = -1, out: str | None = None) -> str:
     r"""Draw snapshot ``index`` of a run file: the vorticity with the body outlines, and the force history.
 
@@ -179,8 +172,16 @@ def plot_run(path: str, index: int = -1, out: str | None = None) -> str:
     """
     from .bodies import is_free
 
-    data, setup = _run_context(path)
-    i = _index(data, index, path)
+    from . import io
+
+    with io.open_run(path) as f:
+        n = io._counts(f)[1]
+    if n == 0:
+        raise ValueError(f"path={path!r}: holds no complete chunk yet (nothing to draw)")
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= index < n:
+        raise ValueError(f"index={index!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
+    i = int(index) % n
+    data, setup = _run_context(path, i)  # the fields of snapshot i only
     grid = setup.config.grid
     bodies = _bodies_at(setup, data, i)
     t = float(data["t"][i])
@@ -188,7 +189,7 @@ def plot_run(path: str, index: int = -1, out: str | None = None) -> str:
     fig, axes = figure(1, 2 if has_force else 1, figsize=(13, 4.6) if has_force else (6, 4.6),
                        gridspec_kw={"width_ratios": [1.5, 1]} if has_force else None)
     ax = axes[0] if has_force else axes
-    im = vorticity_image(ax, grid, data["omega"][i], f"{data['attrs'].get('case', '')}, t = {t:.4g}",
+    im = vorticity_image(ax, grid, data["omega"][0], f"{data['attrs'].get('case', '')}, t = {t:.4g}",
                          vmax=setup.extras.get("vmax"))
     body_outlines(ax, grid, bodies, t)
     if bodies and grid.ndim == 2:
@@ -235,24 +236,32 @@ def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 
         raise ValueError(f"out={out!r}: the animation is written as .gif or .mp4")
     if ext == ".mp4" and not animation.writers.is_available("ffmpeg"):
         raise ValueError(f"out={out!r}: .mp4 needs ffmpeg on the PATH, which this machine lacks; write a .gif")
-    data, setup = _run_context(path)
+    from . import io
+
+    with io.open_run(path) as f:
+        n = io._counts(f)[1]
+    if n == 0:
+        raise ValueError(f"path={path!r}: holds no complete chunk yet (nothing to draw)")
+    if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or not -n <= start < n:
+        raise ValueError(f"start={start!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
+    start = int(start) % n
+    data, setup = _run_context(path, slice(start, None, int(stride)))  # only the frames' fields
     grid = setup.config.grid
-    start = _index(data, start, path, "start")
-    frames = list(range(start, data["omega"].shape[0], int(stride)))
-    omega = data["omega"]
+    frames = [int(i) for i in data["snapshot_index"]]
+    omega = data["omega"]  # omega[k] is snapshot frames[k]
     if grid.ndim == 3:
         mid = grid.shape[2] // 2
-        vmax = float(max(np.sqrt(np.sum(omega[i][..., mid] ** 2, axis=0)).max() for i in frames)) or 1.0
+        vmax = float(max(np.sqrt(np.sum(w[..., mid] ** 2, axis=0)).max() for w in omega)) or 1.0
     else:
-        vmax = setup.extras.get("vmax") or float(np.abs(omega[frames]).max()) or 1.0
+        vmax = setup.extras.get("vmax") or float(np.abs(omega).max()) or 1.0
     fig, ax = figure(figsize=(8, 4.5) if grid.length[0] >= grid.length[1] else (4.5, 8))
-    fig.colorbar(vorticity_image(ax, grid, omega[frames[0]], vmax=vmax), ax=ax, shrink=0.85)
+    fig.colorbar(vorticity_image(ax, grid, omega[0], vmax=vmax), ax=ax, shrink=0.85)
 
     def draw(k):
         ax.clear()
         i = frames[k]
         t = float(data["t"][i])
-        vorticity_image(ax, grid, omega[i], f"{data['attrs'].get('case', '')}, t = {t:.4g}", vmax=vmax)
+        vorticity_image(ax, grid, omega[k], f"{data['attrs'].get('case', '')}, t = {t:.4g}", vmax=vmax)
         body_outlines(ax, grid, _bodies_at(setup, data, i), t)
         return []
 

@@ -73,6 +73,21 @@ def test_layout(dkt_run):
     np.testing.assert_allclose(data["velocity"][-1], u, rtol=1e-5, atol=1e-5 * np.abs(u).max())
 
 
+def test_load_selected_snapshots(dkt_run):
+    path, _, _, _ = dkt_run
+    full = io.load(str(path))
+    n = full["t"].shape[0]
+    one = io.load(str(path), snapshots=-1)
+    assert one["omega"].shape == (1,) + full["omega"].shape[1:] and one["snapshot_index"].tolist() == [n - 1]
+    np.testing.assert_array_equal(one["omega"][0], full["omega"][-1])
+    np.testing.assert_array_equal(one["velocity"][0], full["velocity"][-1])
+    every = io.load(str(path), snapshots=slice(1, None, 2))
+    np.testing.assert_array_equal(every["omega"], full["omega"][1::2])
+    assert every["t"].shape == (n,)  # times and series are always whole
+    with pytest.raises(ValueError, match=f"snapshots={n}: .* holds {n} complete snapshots"):
+        io.load(str(path), snapshots=n)
+
+
 def test_xdmf_names_only_readable_datasets(dkt_run):
     """Every DataItem of the XDMF resolves through h5py, with the dimensions it declares and the right values."""
     path, _, s, _ = dkt_run

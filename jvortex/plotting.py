@@ -159,6 +159,19 @@ def _bodies_at(setup, data, index):
     return tuple(at(b, kin, i, t) for i, b in enumerate(bodies))
 
 
+def _snapshot(path, index, name):
+    """``index`` (``name`` in errors) checked against the complete snapshots of ``path``, as an index >= 0."""
+    from . import io
+
+    with io.open_run(path) as f:
+        n = io._counts(f)[1]
+    if n == 0:
+        raise ValueError(f"path={path!r}: holds no complete chunk yet (nothing to draw)")
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= index < n:
+        raise ValueError(f"{name}={index!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
+    return int(index) % n
+
+
 def plot_run(path: str, index: int = -1, out: str | None = None) -> str:
     r"""Draw snapshot ``index`` of a run file: the vorticity with the body outlines, and the force history.
 
@@ -172,15 +185,7 @@ def plot_run(path: str, index: int = -1, out: str | None = None) -> str:
     """
     from .bodies import is_free
 
-    from . import io
-
-    with io.open_run(path) as f:
-        n = io._counts(f)[1]
-    if n == 0:
-        raise ValueError(f"path={path!r}: holds no complete chunk yet (nothing to draw)")
-    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not -n <= index < n:
-        raise ValueError(f"index={index!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
-    i = int(index) % n
+    i = _snapshot(path, index, "index")
     data, setup = _run_context(path, i)  # the fields of snapshot i only
     grid = setup.config.grid
     bodies = _bodies_at(setup, data, i)
@@ -236,15 +241,7 @@ def animate_run(path: str, out: str | None = None, fps: int = 10, stride: int = 
         raise ValueError(f"out={out!r}: the animation is written as .gif or .mp4")
     if ext == ".mp4" and not animation.writers.is_available("ffmpeg"):
         raise ValueError(f"out={out!r}: .mp4 needs ffmpeg on the PATH, which this machine lacks; write a .gif")
-    from . import io
-
-    with io.open_run(path) as f:
-        n = io._counts(f)[1]
-    if n == 0:
-        raise ValueError(f"path={path!r}: holds no complete chunk yet (nothing to draw)")
-    if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or not -n <= start < n:
-        raise ValueError(f"start={start!r}: {path!r} holds {n} snapshots; allowed are {-n} .. {n - 1}")
-    start = int(start) % n
+    start = _snapshot(path, start, "start")
     data, setup = _run_context(path, slice(start, None, int(stride)))  # only the frames' fields
     grid = setup.config.grid
     frames = [int(i) for i in data["snapshot_index"]]

@@ -689,13 +689,9 @@ def make_simulate(config: Config, n_steps: int, save_every: int | None = None, *
         There is no remainder segment: the error names the lengths and the
         nearest lengths that divide ``n_steps``.
     """
+    plan = checkpoint_plan(n_steps, save_every, checkpoint, truncate)  # checks n_steps, save_every too
     n_steps = int(n_steps)
-    if n_steps < 1:
-        raise ValueError(f"n_steps={n_steps!r}: must be >= 1")
     save_every = n_steps if save_every is None else int(save_every)
-    if save_every < 1 or n_steps % save_every:
-        raise ValueError(f"save_every={save_every!r}: must be >= 1 and divide n_steps={n_steps}")
-    plan = checkpoint_plan(n_steps, save_every, checkpoint, truncate)
     if truncate is not None:
         truncate = int(truncate)
     sizes = _block_sizes(n_steps, save_every, plan.segments, truncate)

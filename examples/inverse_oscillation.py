@@ -5,7 +5,7 @@ r"""Inverse problem: recover an oscillating cylinder's frequency and amplitude f
     python examples/inverse_oscillation.py --noise 0.02 --method adam --out /tmp/inverse_out
 
 **Forward model.** A circular cylinder of radius ``radius`` oscillates across a
-periodic box of still fluid (:class:`jvortex.bodies.Oscillating`, amplitude
+periodic box of still fluid (:class:`jvortex.bodies.motions.Oscillating`, amplitude
 vector :math:`(0, A)`, phase :math:`\pi/2`):
 
 .. math::  X(t) = X_0 + A\cos(2\pi f t)\,\hat y,
@@ -13,7 +13,7 @@ vector :math:`(0, A)`, phase :math:`\pi/2`):
 so that it starts at rest and the run has no impulsive start. The
 observation is the force the fluid exerts on it at every step,
 :math:`F_n(f, A)` (the penalization's momentum exchange,
-:mod:`jvortex.penalization`; both components, the in-line one is zero by
+:mod:`jvortex.bodies.penalization`; both components, the in-line one is zero by
 symmetry), over ``n_steps`` steps.
 
 **Inverse problem.** Observations :math:`F^\mathrm{obs}_n = F_n(f^*, A^*)`
@@ -85,7 +85,7 @@ import numpy as np
 import optax
 
 import jvortex as jv
-from jvortex.shapes import Circle
+from jvortex.bodies.shapes import Circle
 
 TRUTH = (0.5, 0.2)  # (frequency, amplitude)
 GUESS = (0.65, 0.15)  # +30 %, -25 %

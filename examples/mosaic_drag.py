@@ -46,9 +46,9 @@ the second is another task. Both comparisons are qualitative.
 **Our setup and how it differs** (say so before comparing numbers):
 
 * The channel is a periodic box, x ∈ [0, 1), y ∈ [−w, 1 + w), with one
-  :class:`~jvortex.bodies.Fixed` wall body (a :class:`~jvortex.shapes.Box`
+  :class:`~jvortex.bodies.motions.Fixed` wall body (a :class:`~jvortex.bodies.shapes.Box`
   ``wall`` cells thick, across the periodic y edge, so that it is both walls)
-  and the cylinder a :class:`~jvortex.bodies.Fixed` circle. **No-slip is
+  and the cylinder a :class:`~jvortex.bodies.motions.Fixed` circle. **No-slip is
   penalized** (Brinkman, λ = 1e8), not exact: the walls and the cylinder are
   porous regions where the velocity is driven to zero, with
   ``mask_shift = 2/3`` (the README's setting for confined flows: it puts the
@@ -61,7 +61,7 @@ the second is another task. Both comparisons are qualitative.
   Mosaic's number, only the same task.
 * **The forcing plane** is a penalized strip, :math:`|x| < 2h` with a smooth
   edge, where each step drives the velocity towards :math:`(p(y), 0)` by one
-  implicit Brinkman update (:func:`jvortex.penalization.penalized_velocity`,
+  implicit Brinkman update (:func:`jvortex.bodies.penalization.penalized_velocity`,
   vorticity :math:`\omega \mathrel{+}= \nabla\times(u_\lambda - u)`), with
   :math:`p(y)` the linear interpolant of the N samples. One update removes
   only the solenoidal part of the difference, so the strip relaxes towards the
@@ -73,7 +73,7 @@ the second is another task. Both comparisons are qualitative.
   flux follows :math:`\overline{p}` as the override drives it. The penalty
   term is kept as Mosaic has it; with it the optimiser sees the same objective.
 * **Drag** is the penalization's momentum-exchange force on the cylinder
-  (:mod:`jvortex.penalization`, validated against Koumoutsakos & Leonard and
+  (:mod:`jvortex.bodies.penalization`, validated against Koumoutsakos & Leonard and
   the DFG 2D-1 benchmark in the README), averaged over the last half of the
   steps, rather than a staircase surface integral of the averaged fields.
 * The flow starts, as Mosaic's, from the uniform flow :math:`\omega = 0`
@@ -141,9 +141,9 @@ import numpy as np
 import optax
 
 import jvortex as jv
-from jvortex.levelset import heaviside
-from jvortex.penalization import penalized_velocity
-from jvortex.shapes import Box, Circle
+from jvortex.bodies.levelset import heaviside
+from jvortex.bodies.penalization import penalized_velocity
+from jvortex.bodies.shapes import Box, Circle
 
 # Mosaic's settings for the task (ns-grid, optimization/drag_opt)
 MOSAIC = {

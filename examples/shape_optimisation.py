@@ -4,12 +4,12 @@ r"""Shape optimisation with optax: the least-drag body of fixed area, at Re = 40
     python examples/shape_optimisation.py --re 40          # the README figures (about 30 min on 2 cores)
     python examples/shape_optimisation.py --re 100         # shedding: mean drag over the last periods
 
-The body is a :class:`jvortex.shapes.FourierStar` parameterised by
-:class:`jvortex.optimize.FixedAreaStar`: its area is that of the circle of
+The body is a :class:`jvortex.bodies.shapes.FourierStar` parameterised by
+:class:`jvortex.workflows.optimize.FixedAreaStar`: its area is that of the circle of
 diameter D = 1 for every parameter vector, and its radius stays positive
 (bounded coefficients through tanh), so any optimiser step is admissible; the
 bound is chosen from the grid so that the body also stays resolved
-(:func:`jvortex.optimize.max_amplitude_for`). It starts from the circle. The
+(:func:`jvortex.workflows.optimize.max_amplitude_for`). It starts from the circle. The
 objective is the mean drag coefficient :math:`C_D = F_x/(\tfrac12\rho U^2 D)`
 over the last part of an impulsive start (after the start transient at
 Re 40, over shedding periods at Re 100), and its gradient is reverse mode
@@ -41,9 +41,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvortex import optimize as opt
-from jvortex.plotting import body_outlines, figure, save, vorticity_image
-from jvortex.shapes import FourierStar
+from jvortex.workflows import optimize as opt
+from jvortex.app.plotting import body_outlines, figure, save, vorticity_image
+from jvortex.bodies.shapes import FourierStar
 
 # Sizes. "box" in diameters (x0, x1, y0, y1); "verify": the forward checks with the rigid body (lambda = 1e8).
 SIZES = {

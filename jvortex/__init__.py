@@ -1,23 +1,36 @@
 """jvortex: a differentiable remeshed vortex particle method in JAX.
 
-The public API is re-exported here explicitly; shapes live in
-:mod:`jvortex.shapes`, level-set tools in :mod:`jvortex.levelset`, the
-two-way coupling of free bodies in :mod:`jvortex.coupling` and the collision
-model in :mod:`jvortex.collisions`, ensembles in :mod:`jvortex.ensemble`,
-gradient checks in :mod:`jvortex.gradcheck`, shape optimisation in
-:mod:`jvortex.optimize` and long-horizon gradients in :mod:`jvortex.rollout`.
+The package is layered; imports run one way, from the application down to the core:
+
+* :mod:`jvortex.core` — the numerical method without bodies (grid, kernels, remeshing, spectral
+  Poisson and operators, transport, diagnostics);
+* :mod:`jvortex.bodies` — shapes, level sets, poses and motions, penalization, coupling,
+  collisions, outflow;
+* :mod:`jvortex.solver` — ``Config`` / ``Params`` / ``State``, the stages and the step built from
+  them, ``simulate`` and checkpointing, time-step selection, errors;
+* :mod:`jvortex.workflows` — ensembles, shape optimisation, gradient checks, rollouts;
+* :mod:`jvortex.app` — cases, runner, run files, I/O, command line, plotting, benchmarks.
+
+The public API is re-exported here explicitly. The modules that earlier versions had at the top
+level (``jvortex.shapes``, ``jvortex.levelset``, ``jvortex.collisions``, ``jvortex.coupling``,
+``jvortex.ensemble``, ``jvortex.gradcheck``, ``jvortex.optimize``, ``jvortex.rollout``,
+``jvortex.io``, ``jvortex.interop``) are importable under those names too (see CHANGELOG.md).
 """
 
-from . import collisions, coupling, ensemble, gradcheck, levelset, optimize, rollout, shapes
-from .bodies import Body, ConstantVelocity, Fixed, Free, ImpulsiveStart, Kinematics, Oscillating, Rotating, Sliding
-from .diagnostics import DIAGNOSTICS, force_coefficients, impulse_force, make_diagnostics, strouhal
-from .grid import Grid
-from .kernels import KERNELS, Kernel, get_kernel
-from .operators import make_curl, make_diffusion, make_gradient
-from .penalization import make_penalization
-from .poisson import make_velocity_solver
-from .remesh import Remesher, make_remesher
-from .solver import (
+import sys as _sys
+
+from jvortex.bodies import collisions, coupling, levelset, shapes
+from jvortex.workflows import ensemble, gradcheck, optimize, rollout
+from jvortex.app import interop, io
+from jvortex.bodies.motions import Body, ConstantVelocity, Fixed, Free, ImpulsiveStart, Kinematics, Oscillating, Rotating, Sliding
+from jvortex.core.diagnostics import DIAGNOSTICS, force_coefficients, impulse_force, make_diagnostics, strouhal
+from jvortex.core.grid import Grid
+from jvortex.core.kernels import KERNELS, Kernel, get_kernel
+from jvortex.core.operators import make_curl, make_diffusion, make_gradient
+from jvortex.bodies.penalization import make_penalization
+from jvortex.core.poisson import make_velocity_solver
+from jvortex.core.remesh import Remesher, make_remesher
+from jvortex.solver.step import (
     Checkpointing,
     Config,
     Params,
@@ -34,7 +47,7 @@ from .solver import (
     simulate,
     stable_dt,
 )
-from .transport import SCHEMES
+from jvortex.core.transport import SCHEMES
 
 __version__ = "0.2.0.dev0"
 
@@ -89,3 +102,11 @@ __all__ = [
     "stable_dt",
     "strouhal",
 ]
+
+
+# the top-level module paths of earlier versions, as aliases of the modules' new homes
+for _name, _module in {"shapes": shapes, "levelset": levelset, "collisions": collisions, "coupling": coupling,
+                       "ensemble": ensemble, "gradcheck": gradcheck, "optimize": optimize, "rollout": rollout,
+                       "io": io, "interop": interop}.items():
+    _sys.modules.setdefault(f"{__name__}.{_name}", _module)
+del _name, _module

@@ -4,6 +4,8 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import os  # noqa: E402
+
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from hypothesis import settings  # noqa: E402
@@ -11,6 +13,10 @@ from hypothesis import settings  # noqa: E402
 # JAX compiles on first call, so per-example timing is meaningless: no deadline.
 settings.register_profile("jvortex", deadline=None, max_examples=25, derandomize=True, database=None)
 settings.load_profile("jvortex")
+
+
+#: the repository root (examples, notebooks and docs live there)
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @pytest.fixture

@@ -15,38 +15,10 @@ import re
 import jax
 
 import jvortex
-import jvortex.cases
 
-MODULES = [
-    "jvortex",
-    "jvortex.bench",
-    "jvortex.bodies",
-    "jvortex.cli",
-    "jvortex.collisions",
-    "jvortex.coupling",
-    "jvortex.diagnostics",
-    "jvortex.ensemble",
-    "jvortex.gradcheck",
-    "jvortex.grid",
-    "jvortex.interop",
-    "jvortex.io",
-    "jvortex.kernels",
-    "jvortex.levelset",
-    "jvortex.operators",
-    "jvortex.optimize",
-    "jvortex.outflow",
-    "jvortex.penalization",
-    "jvortex.plotting",
-    "jvortex.poisson",
-    "jvortex.remesh",
-    "jvortex.rollout",
-    "jvortex.runfile",
-    "jvortex.runner",
-    "jvortex.shapes",
-    "jvortex.solver",
-    "jvortex.transport",
-    "jvortex.cases",
-] + sorted(f"jvortex.cases.{m.name}" for m in pkgutil.iter_modules(jvortex.cases.__path__))
+MODULES = ["jvortex"] + sorted(
+    m.name for m in pkgutil.walk_packages(jvortex.__path__, "jvortex.") if not m.name.endswith("__main__")
+)
 
 MIN_CHARS = 20
 
@@ -107,12 +79,39 @@ def _offenders():
     return out
 
 
-def test_modules_cover_the_package():
-    """Every module of the package is in MODULES, so a new module cannot slip past the docstring test."""
-    found = {"jvortex"} | {
-        m.name for m in pkgutil.walk_packages(jvortex.__path__, "jvortex.") if not m.name.endswith("__main__")
-    }
-    assert not sorted(found - set(MODULES)), f"modules missing from tests/test_docs.py: {sorted(found - set(MODULES))}"
+def test_layers_import_one_way():
+    """Imports run from the application down to the core, and no module imports another's private names.
+
+    Reads every module's source (import statements only), so a new module is covered as soon as it exists.
+    """
+    import ast
+
+    order = {"core": 0, "bodies": 1, "solver": 2, "workflows": 3, "app": 4}
+    bad = []
+    for name in MODULES:
+        if name == "jvortex":
+            continue
+        layer = name.split(".")[1]
+        module = importlib.import_module(name)
+        tree = ast.parse(inspect.getsource(module))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("jvortex"):
+                parts = node.module.split(".")
+                # "from jvortex import solver" imports the layer "solver"; anything else from the root is the
+                # public API, which only the application may use
+                targets = [parts[1]] if len(parts) > 1 else [a.name for a in node.names]
+                if node.level:
+                    bad.append(f"{name}: relative import (use absolute jvortex.<layer> imports)")
+                for target in targets:
+                    if target not in order:
+                        if layer != "app":
+                            bad.append(f"{name} imports {target} from the package root")
+                    elif order[target] > order[layer]:
+                        bad.append(f"{name} imports {node.module}.{target} (layer {target} is above {layer})")
+                for alias in node.names:
+                    if alias.name.startswith("_") and not alias.name.startswith("__"):
+                        bad.append(f"{name} imports the private name {node.module}.{alias.name}")
+    assert not bad, "\n  ".join(["import graph:"] + bad)
 
 
 def test_every_public_function_and_class_has_a_docstring():

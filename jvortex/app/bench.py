@@ -1,0 +1,679 @@
+"""Benchmarks: ``jvortex bench NAME [--quick] [--json]``.
+
+``BENCHMARKS[name](quick) -> dict`` (JSON-serialisable). Every result has
+``{"name", "rows": [...], "notes", "device", "repeats"}``. Times are medians
+over ``repeats`` samples (5, quick 3) of jitted code after a warm-up call
+(compilation excluded), each ended by ``jax.block_until_ready``; operations
+that take less than ~20 ms are timed in batches and divided. Quantities that
+are compared (ratios) are measured in the same run, interleaved sample by
+sample, so that the load of a shared machine affects both alike.
+
+``step-cost`` -- one full jvortex step (``make_step``, default ``Config``:
+RK2, stencil remeshing, ``max_shift=2``; periodic 2-D, the decaying-turbulence
+field, ``dt`` from ``stable_dt``) against one ``rfft2`` + ``irfft2`` pair on the
+same grid. Rows::
+
+    {"n", "kernel", "fft_pair_ms", "step_ms", "ratio" (step / fft pair, goal <= 6),
+     "velocity_ms", "diffusion_ms", "remesh_ms", "interpolate_ms" (one call each;
+     interpolate: both velocity components), "components_ms" (the step's calls:
+     2 diffusions + 2 velocity solves + 2 remeshes + 1 interpolation)}
+
+``remesh`` -- remeshing (and interpolation) cost per particle, 2-D periodic,
+one particle per node displaced uniformly at random within one cell per axis,
+stencil form (``max_shift=1``, the least that holds this displacement, and the
+default 2) against the scatter form. Rows::
+
+    {"n", "kernel", "method", "max_shift" (None for scatter), "remesh_ns_per_particle",
+     "interpolate_ns_per_particle", "max_abs_diff_vs_scatter" (remeshed field),
+     "scatter_over_stencil" (remesh time ratio, stencil rows only)}
+
+``bodies`` -- a step with one body (fixed circle, oscillating circle, NACA
+0024) against the same step without, on the cylinder case's unbounded grid.
+Rows::
+
+    {"resolution", "grid", "bodies", "penalization_iterations", "step_ms" (per step, in a 10-step scan),
+     "overhead" (with / without - 1, goal <= 0.25)}
+
+``vs-jaxcfd`` -- error against wall time to the same final time on the
+decaying-turbulence case (:mod:`jvortex.app.cases.decaying_turbulence`): jvortex
+(each kernel, several schemes / Lagrangian CFL numbers) and jax-cfd's
+spectral CN-RK4 (its stable step at Courant 0.5 and 1.0 on the same grid, and
+on coarser and finer grids), all from the same initial vorticity, errors
+against the 2x-resolution jax-cfd reference truncated to the comparison grid.
+Rows::
+
+    {"solver", "n" (solver grid), "kernel", "scheme", "max_shift", "cfl", "dt", "steps",
+     "rel_l2_error", "wall_s" (median), "compile_s", "overflow",
+     "jaxcfd_wall_at_equal_error_s" (jax-cfd's error-wall frontier interpolated
+     log-log at this error), "equal_error_basis" ("interpolated"; "bound" above
+     the frontier's largest error: the cheapest jax-cfd run with a smaller
+     error; None below its smallest error),
+     "speedup_at_equal_error" (that / wall_s; goal >= 2)}
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import platform
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jvortex import solver
+from jvortex.app.cases import decaying_turbulence as dturb
+from jvortex.core.grid import Grid
+from jvortex.app.interop import spectral_resample
+from jvortex.core.operators import make_diffusion
+from jvortex.core.poisson import make_velocity_solver
+from jvortex.core.remesh import make_remesher
+
+__all__ = ["BENCHMARKS"]
+
+NU = 1e-3
+
+
+def _device() -> str:
+    d = jax.devices()[0]
+    return f"{d.platform}:{d.device_kind} ({platform.processor() or platform.machine()}), jax {jax.__version__}"
+
+
+def _repeats(quick: bool) -> int:
+    return 3 if quick else 5
+
+
+def _interleaved(fns: dict, repeats: int, min_sample_s: float = 0.02) -> dict:
+    """Median seconds per call of each zero-argument function, sampled round-robin.
+
+    Each function is called once (warm-up/compile), then batched so a sample
+    lasts about ``min_sample_s``; the samples of all functions alternate.
+    """
+    batch = {}
+    for k, f in fns.items():
+        jax.block_until_ready(f())
+        t0 = time.perf_counter()
+        jax.block_until_ready(f())
+        one = time.perf_counter() - t0
+        batch[k] = max(1, int(math.ceil(min_sample_s / max(one, 1e-7))))
+    samples = {k: [] for k in fns}
+    for _ in range(repeats):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(batch[k]):
+                out = f()
+            jax.block_until_ready(out)
+            samples[k].append((time.perf_counter() - t0) / batch[k])
+    return {k: float(np.median(v)) for k, v in samples.items()}
+
+
+def _grid(n):
+    return Grid((n, n), 0.0, 2 * math.pi, "periodic")
+
+
+# ----------------------------------------------------------------- step-cost
+def step_cost(quick: bool = False) -> dict:
+    sizes = (128, 256) if quick else (256, 512, 1024)
+    reps = _repeats(quick)
+    rows = []
+    for n in sizes:
+        grid = _grid(n)
+        w = jnp.asarray(dturb.initial_vorticity(n))
+        fft = jax.jit(lambda x: jnp.fft.irfft2(jnp.fft.rfft2(x), s=x.shape))
+        velocity = jax.jit(make_velocity_solver(grid))
+        diffuse = jax.jit(make_diffusion(grid))
+        u = velocity(w)
+        for kernel in ("m4p", "lambda42"):
+            cfg = solver.Config(grid, kernel=kernel)
+            dt = solver.stable_dt(cfg, w, NU)
+            params = solver.make_params(NU, dt)
+            state = solver.init_state(cfg, w)
+            step = jax.jit(solver.make_step(cfg))
+            rm = make_remesher(grid, kernel, cfg.remesh, cfg.max_shift)
+            remesh, interp = jax.jit(rm.remesh), jax.jit(rm.interpolate)
+            disp = dt * u
+            nudt = jnp.asarray(NU * dt / 2, w.dtype)
+            t = _interleaved({
+                "fft": lambda: fft(w), "step": lambda: step(state, params),
+                "velocity": lambda: velocity(w), "diffusion": lambda: diffuse(w, nudt),
+                "remesh": lambda: remesh(w, disp), "interpolate": lambda: interp(u, disp),
+            }, reps)
+            ms = {k: 1e3 * v for k, v in t.items()}
+            rows.append({
+                "n": n, "kernel": kernel, "fft_pair_ms": ms["fft"], "step_ms": ms["step"],
+                "ratio": ms["step"] / ms["fft"], "velocity_ms": ms["velocity"], "diffusion_ms": ms["diffusion"],
+                "remesh_ms": ms["remesh"], "interpolate_ms": ms["interpolate"],
+                "components_ms": 2 * ms["diffusion"] + 2 * ms["velocity"] + 2 * ms["remesh"] + ms["interpolate"],
+            })
+    return {
+        "name": "step-cost", "device": _device(), "repeats": reps, "rows": rows,
+        "notes": ("One jitted make_step (default Config: RK2, stencil, max_shift=2) / one jitted rfft2+irfft2 "
+                  "pair, same grid, interleaved samples; goal ratio <= 6. Components are separately jitted calls "
+                  "(float32): an RK2 step makes 2 diffusions (2 FFT pairs), 2 velocity solves (1 rfft + 2 irfft "
+                  "each), 2 remeshes and 1 two-component interpolation, so ~5 FFT pairs are spent in "
+                  "the spectral parts alone."),
+    }
+
+
+# ----------------------------------------------------------------- remesh
+def remesh_cost(quick: bool = False) -> dict:
+    sizes = (128,) if quick else (256, 512)
+    kernels = ("linear", "m4p", "lambda42", "lambda64")
+    reps = _repeats(quick)
+    rows = []
+    for n in sizes:
+        grid = _grid(n)
+        key = jax.random.PRNGKey(n)
+        k1, k2 = jax.random.split(key)
+        disp = jax.random.uniform(k1, (2, n, n), jnp.float32, -1.0, 1.0) * grid.h
+        q = jax.random.normal(k2, (n, n), jnp.float32)
+        f = jax.random.normal(k2, (2, n, n), jnp.float32)
+        for kernel in kernels:
+            variants = {"scatter": make_remesher(grid, kernel, "scatter")}
+            for ms in (1, 2):
+                variants[f"stencil{ms}"] = make_remesher(grid, kernel, "stencil", ms)
+            fns, outs = {}, {}
+            for name, rm in variants.items():
+                r, i = jax.jit(rm.remesh), jax.jit(rm.interpolate)
+                outs[name] = np.asarray(r(q, disp))
+                fns[name + ":remesh"] = (lambda r=r: r(q, disp))
+                fns[name + ":interp"] = (lambda i=i: i(f, disp))
+            t = _interleaved(fns, reps)
+            npart = n * n
+            for name in variants:
+                stencil = name.startswith("stencil")
+                row = {"n": n, "kernel": kernel, "method": "stencil" if stencil else "scatter",
+                       "max_shift": int(name[-1]) if stencil else None,
+                       "remesh_ns_per_particle": 1e9 * t[name + ":remesh"] / npart,
+                       "interpolate_ns_per_particle": 1e9 * t[name + ":interp"] / npart / 2,
+                       "max_abs_diff_vs_scatter": float(np.max(np.abs(outs[name] - outs["scatter"])))}
+                if stencil:
+                    row["scatter_over_stencil"] = t["scatter:remesh"] / t[name + ":remesh"]
+                rows.append(row)
+    return {
+        "name": "remesh", "device": _device(), "repeats": reps, "rows": rows,
+        "notes": ("2-D periodic, float32, one particle per node, displacement uniform in (-h, h) per axis. "
+                  "interpolate_ns_per_particle is per particle and per field component (2 components "
+                  "interpolated per call). Stencil cost grows with (2*(half_support - 1 + max_shift) + 1)^2 "
+                  "per particle; scatter with support^2."),
+    }
+
+
+# ----------------------------------------------------------------- vs-jaxcfd
+def _frontier(curve):
+    """The (error, wall) points no other point beats in both (sorted by error)."""
+    pts = sorted((e, w) for e, w in curve if e > 0 and math.isfinite(e))
+    front = []
+    for e, w in pts:
+        if not front or w < front[-1][1]:
+            front.append((e, w))
+    return front
+
+
+def _equal_error_wall(curve, err):
+    """jax-cfd's wall time at error ``err`` and how it was found.
+
+    Inside the range of jax-cfd's error-wall frontier: log-log interpolation
+    (``"interpolated"``). Above it: the cheapest jax-cfd run with an error
+    <= ``err`` (``"bound"``: an upper bound on jax-cfd's cost, so the speed-up
+    is a bound in jvortex's favour). Below it: ``(None, None)``.
+    """
+    pts = _frontier(curve)
+    if not pts or err < pts[0][0]:
+        return None, None
+    if err >= pts[-1][0]:
+        return pts[-1][1], ("interpolated" if err == pts[-1][0] else "bound")
+    for (e0, w0), (e1, w1) in zip(pts, pts[1:]):
+        if e0 <= err <= e1:
+            s = (math.log(err) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return math.exp(math.log(w0) + s * (math.log(w1) - math.log(w0))), "interpolated"
+    return None, None
+
+
+def vs_jaxcfd(quick: bool = False) -> dict:
+    reps = _repeats(quick)
+    if quick:
+        n, ref_n, t_end = 64, 128, 0.1
+        cfd_runs = [(48, 1.0), (64, 0.5), (64, 1.0), (96, 1.0)]
+        jv_runs = [(k, "rk2", 2, 0.5) for k in ("m4p", "lambda42", "lambda64")] + [("lambda42", "rk4", 6, 0.5)]
+    else:
+        n, ref_n, t_end = 256, 512, 0.5
+        cfd_runs = [(192, 1.0), (256, 0.5), (256, 1.0), (320, 1.0), (384, 1.0)]
+        jv_runs = [("m4p", "rk2", 2, 0.5), ("m4p", "rk4", 6, 0.5)]
+        for k in ("lambda42", "lambda64"):
+            jv_runs += [(k, "rk2", 2, 0.5), (k, "rk2", 4, 0.25), (k, "rk4", 6, 0.5), (k, "rk4", 6, 0.3)]
+    w0, ref, ref_info = dturb.reference(n, ref_n, NU, t_end)
+    programs = []
+    for m, courant in cfd_runs:
+        w_m = w0 if m == n else spectral_resample(w0, (m, m)).astype(np.float32)
+        programs.append(dturb.jaxcfd_program(w_m, NU, t_end, dturb.jaxcfd_dt(m, NU, courant=courant),
+                                             courant=courant))
+    for kernel, scheme, ms, cfl in jv_runs:
+        programs.append(dturb.jvortex_program(w0, NU, t_end, kernel=kernel, scheme=scheme, max_shift=ms, cfl=cfl))
+    results = dturb.run_programs(programs, reps)
+    rows, curve = [], []
+    for out, info in results[:len(cfd_runs)]:
+        out = out if info["n"] == n else spectral_resample(out, (n, n))
+        e = dturb.rel_l2(out, ref) if info["finite"] else math.inf
+        curve.append((e, info["wall_s"]))
+        rows.append({"solver": "jax-cfd", "n": info["n"], "kernel": None, "scheme": "CN-RK4", "max_shift": None,
+                     "cfl": info["courant"], "dt": info["dt"], "steps": info["n_steps"], "rel_l2_error": e,
+                     "wall_s": info["wall_s"], "compile_s": info["compile_s"], "overflow": None})
+    for out, info in results[len(cfd_runs):]:
+        e = dturb.rel_l2(out, ref) if info["finite"] else math.inf
+        eq, basis = _equal_error_wall(curve, e)
+        rows.append({"solver": "jvortex", "n": n, "kernel": info["kernel"], "scheme": info["scheme"],
+                     "max_shift": info["max_shift"], "cfl": info["cfl"], "dt": info["dt"], "steps": info["n_steps"],
+                     "rel_l2_error": e, "wall_s": info["wall_s"], "compile_s": info["compile_s"],
+                     "overflow": info["overflow"], "jaxcfd_wall_at_equal_error_s": eq, "equal_error_basis": basis,
+                     "speedup_at_equal_error": None if eq is None else eq / info["wall_s"]})
+    for r in rows:
+        if r["solver"] == "jax-cfd":
+            eq, basis = _equal_error_wall(curve, r["rel_l2_error"])
+            r["jaxcfd_wall_at_equal_error_s"], r["equal_error_basis"] = eq, basis
+            r["speedup_at_equal_error"] = None if eq is None else eq / r["wall_s"]
+    return {
+        "name": "vs-jaxcfd", "device": _device(), "repeats": reps, "rows": rows,
+        "reference": {"n": ref_n, "dt": ref_info["dt"], "steps": ref_info["n_steps"], "t_end": t_end},
+        "notes": (f"Decaying turbulence, nu={NU:g}, t={t_end:g}, errors at {n}^2 against jax-cfd {ref_n}^2 (from "
+                  f"the spectrally upsampled {n}^2 field). jax-cfd rows on other grids start from the spectrally "
+                  f"resampled field and are truncated to {n}^2; cfl is their advective Courant number. jvortex "
+                  "rows: stencil remeshing, dt = min(Lagrangian CFL limit, stencil limit) rounded to land on "
+                  "t_end. Wall times: median of repeats, compile excluded, float32; the repeats of all runs are "
+                  "interleaved (round-robin) so that the machine's load affects them alike. Equal-error speed-up: "
+                  "jax-cfd's (error, wall) frontier (runs not beaten in both) interpolated log-log "
+                  "(basis 'interpolated'); above its largest error, the cheapest jax-cfd run with a smaller "
+                  "error (basis 'bound': jax-cfd could be cheaper still, so the speed-up is an upper bound); "
+                  "None below its smallest error. jax-cfd's own stable step is Courant 0.5; Courant 1.0 is "
+                  "also stable here and gives the same error in half the steps, so the other grids use it."),
+    }
+
+
+# ----------------------------------------------------------------- bodies
+def bodies_overhead(quick: bool = False) -> dict:
+    """Cost of penalization, level sets and forces: a step with bodies against the same step without."""
+    from jvortex.bodies.motions import Body, Fixed, Oscillating
+    from jvortex.app.cases import cylinder
+    from jvortex.bodies.shapes import NACA, Circle
+
+    reps = _repeats(quick)
+    rows = []
+    for res in ((32,) if quick else (64, 128)):
+        p = dict(cylinder.DEFAULTS, resolution=res)
+        s = cylinder.setup(p)
+        cfg, grid = s.config, s.config.grid
+        rng = np.random.default_rng(0)
+        w = jnp.asarray(rng.normal(size=grid.shape), s.state.omega.dtype)
+        bare = solver.make_params(s.params.nu, s.params.dt, s.params.u_inf)
+        variants = {
+            "none": (),
+            "fixed circle": (Body(Circle(jnp.asarray(0.5)), Fixed(jnp.zeros(2))),),
+            "oscillating circle": (Body(Circle(jnp.asarray(0.5)),
+                                        Oscillating(jnp.zeros(2), jnp.array([0.0, 0.2]), jnp.asarray(0.2))),),
+            "fixed NACA 0024, chord 2 (400-point polygon)": (Body(NACA.from_digits("0024", chord=2.0),
+                                                                  Fixed(jnp.array([-0.8, 0.0]), 0.1)),),
+        }
+        k = 10
+        fns, args = {}, {}
+        for iters in (1, 2):
+            c = dataclasses.replace(cfg, penalization_iterations=iters)
+            run = jax.jit(solver.make_simulate(c, k, k, save_fields=False))
+            for name, bodies in variants.items():
+                if iters == 2 and not bodies:
+                    continue
+                prm = solver.make_params(bare.nu, bare.dt, bare.u_inf, bodies=bodies)
+                st = solver.init_state(cfg, w, bodies=bodies)
+                args[(name, iters)] = (st, prm)
+                fns[(name, iters)] = (lambda r=run, a=args[(name, iters)]: r(*a)[0].omega)
+        t = _interleaved(fns, reps)
+        for (name, iters), v in t.items():
+            rows.append({"resolution": res, "grid": list(grid.shape), "bodies": name,
+                         "penalization_iterations": iters if name != "none" else 0, "step_ms": 1e3 * v / k,
+                         "overhead": v / t[("none", 1)] - 1})
+    return {
+        "name": "bodies", "device": _device(), "repeats": reps, "rows": rows,
+        "notes": ("Steps inside one jitted make_simulate of 10 steps (lax.scan, as runs use it) on the cylinder "
+                  "case's unbounded grid (RK2, M4', stencil), with and without bodies, interleaved samples; "
+                  "'overhead' = step with bodies / step without - 1 (goal <= 0.25). A penalization update costs "
+                  "one velocity solve (it needs u before the RK stages), the level set, the penalized velocity, "
+                  "a finite-difference curl and the force sums; a fixed body's level set does not depend on t, "
+                  "so XLA computes it once per call, not per step."),
+    }
+
+
+def coupling_overhead(quick: bool = False) -> dict:
+    """Cost of two-way coupling: the DKT case's step with free discs against the same bodies held fixed."""
+    from jvortex.bodies.motions import Body, Fixed, is_free
+    from jvortex.app.cases import dkt
+    from jvortex.app.runner import run_setup
+
+    reps = _repeats(quick)
+    p = dkt.CASE.params({"resolution": 16})
+    s = dkt.setup(p)
+    cfg, grid = s.config, s.config.grid
+    rng = np.random.default_rng(0)
+    w = jnp.asarray(rng.normal(size=grid.shape), s.state.omega.dtype)
+    free = tuple(s.params.bodies)
+    fixed = tuple(Body(b.shape, Fixed(b.motion.position)) if is_free(b) else b for b in free)
+    k = 10
+    run = jax.jit(solver.make_simulate(cfg, k, k, save_fields=False))
+    fns = {}
+    for name, bodies in (("fixed", fixed), ("free", free)):
+        prm = dataclasses.replace(s.params, bodies=bodies)
+        st = solver.init_state(cfg, w, bodies=bodies)
+        fns[name] = (lambda a=(st, prm): run(*a)[0].omega)
+    t = _interleaved(fns, reps)
+    out = {"name": "coupling", "device": _device(), "repeats": reps, "grid": list(grid.shape),
+           "step_ms_fixed": 1e3 * t["fixed"] / k, "step_ms_free": 1e3 * t["free"] / k,
+           "overhead": t["free"] / t["fixed"] - 1}
+    if not quick:  # the whole DKT case, as `jvortex validate dkt` runs it
+        s = dkt.setup(p)
+        _, hist = run_setup(s, progress=False)
+        out.update({"dkt_steps": s.n_steps, "dkt_wall_s": hist["wall_time"]})
+    out["notes"] = ("Steps inside one jitted make_simulate of 10 steps on the DKT grid (container + two discs, d/h = 16), "
+                    "interleaved samples; 'free' adds the projection, gravity, the level-set collision forces of every "
+                    "pair and the pose update to the same penalization; 'overhead' = free / fixed - 1 (goal <= 0.40).")
+    return out
+
+
+def ensemble(quick: bool = False) -> dict:
+    """An ensemble as one call (:mod:`jvortex.workflows.ensemble`) against a Python loop of single runs.
+
+    B members (16 at 128^2; quick: 4 at 64^2) of a fixed cylinder in a unit
+    stream on the unbounded box [-2, 2]^2 (default Config: RK2, M4', stencil),
+    each with its own Reynolds number (100 to 1000) and radius (0.4 to 0.55),
+    10 steps of dt = h/2 in one ``make_simulate``. Variants, interleaved, in
+    one process whose host is split into D = ``os.cpu_count()`` (at least 2)
+    CPU devices (``jax_num_cpu_devices``; the measurement runs in a fresh
+    subprocess so that the flag can be set before JAX starts):
+
+    * ``loop``: each member's jitted run on device 0, dispatched in turn;
+    * ``vmap``: ``make_ensemble`` on device 0, one vmap of all members;
+    * ``batch_size=k``: ``make_ensemble(batch_size=k)``, ``lax.map`` over chunks of k members;
+    * ``mesh`` / ``mesh, batch_size=k``: the same with ``mesh=`` over the D
+      devices (``jax.shard_map``), i.e. all the host's cores.
+
+    Rows::
+
+        {"variant", "batch_size", "devices", "n", "members", "steps", "call_s" (median, all members),
+         "member_step_ms", "speedup_vs_loop" (loop / this, goal >= 1.5), "max_abs_diff_vs_loop" (final vorticity),
+         "temp_mb" (XLA's temporary buffers of the compiled call; loop: one member's)}
+    """
+    import json as _json
+    import os
+    import subprocess
+    import sys
+
+    n_dev = max(2, os.cpu_count() or 1)
+    code = ("import jax, json; jax.config.update('jax_num_cpu_devices', %d); from jvortex import bench; "
+            "print('JVORTEX-RESULT ' + json.dumps(bench._ensemble_measure(%r), default=float))" % (n_dev, bool(quick)))
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env.pop("XLA_FLAGS", None)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("JVORTEX-RESULT ")]
+    if proc.returncode or not line:
+        raise RuntimeError(f"bench ensemble: the measuring subprocess failed (exit {proc.returncode}):\n"
+                           f"{proc.stderr[-4000:]}")
+    return _json.loads(line[-1][len("JVORTEX-RESULT "):])
+
+
+def _ensemble_measure(quick: bool) -> dict:
+    """The measurement of :func:`ensemble`, in a process with several CPU devices."""
+    from jvortex.workflows import ensemble as ens
+    from jvortex.bodies.motions import Body, Fixed
+    from jvortex.bodies.shapes import Circle
+
+    reps = _repeats(quick)
+    devices = jax.devices()
+    n_dev = len(devices)
+    n, b, chunks = (64, 4, (1,)) if quick else (128, 16, (1, 2, 4))
+    b = n_dev * math.ceil(b / n_dev)
+    k = 10
+    grid = Grid((n, n), (-2.0, -2.0), (2.0, 2.0), "unbounded")
+    cfg = solver.Config(grid)
+    dt = 0.5 * grid.h
+    plist = [solver.make_params(1.0 / re, dt, (1.0, 0.0), lam=1e8,
+                                bodies=(Body(Circle(jnp.asarray(r)), Fixed(jnp.zeros(2))),))
+             for re, r in zip(np.geomspace(100.0, 1000.0, b), np.linspace(0.4, 0.55, b))]
+    x, y = grid.mesh()
+    w0 = jnp.asarray(np.exp(-((x - 1.0) ** 2 + y**2) / 0.05), jnp.float32)  # a vortex blob behind the body
+    slist = [solver.init_state(cfg, w0, bodies=p.bodies) for p in plist]
+    S, P = ens.stack_states(slist), ens.stack_params(plist)
+    single = jax.jit(solver.make_simulate(cfg, k, k, save_fields=False))
+    mesh = jax.make_mesh((n_dev,), ("members",))
+    runs = {("vmap", None, 1): ens.make_ensemble(cfg, k, k, save_fields=False)}
+    runs.update({(f"batch_size={c}", c, 1): ens.make_ensemble(cfg, k, k, save_fields=False, batch_size=c)
+                 for c in chunks})
+    runs[("mesh", None, n_dev)] = ens.make_ensemble(cfg, k, k, save_fields=False, mesh=mesh)
+    runs.update({(f"mesh, batch_size={c}", c, n_dev): ens.make_ensemble(cfg, k, k, save_fields=False, mesh=mesh,
+                                                                      batch_size=c) for c in chunks})
+    fns = {("loop", None, 1): lambda: [single(s, p)[0].omega for s, p in zip(slist, plist)]}
+    fns.update({key: (lambda r=r: r(S, P)[0].omega) for key, r in runs.items()})
+    ref = np.stack([np.asarray(o) for o in fns[("loop", None, 1)]()])
+    temp = {("loop", None, 1): single.lower(slist[0], plist[0]).compile().memory_analysis()}
+    temp.update({key: r.lower(S, P).compile().memory_analysis() for key, r in runs.items()})
+    t = _interleaved(fns, reps)
+    rows = []
+    for key, v in t.items():
+        m = temp[key]
+        rows.append({"variant": key[0], "batch_size": key[1], "devices": key[2], "n": n, "members": b, "steps": k,
+                     "call_s": v, "member_step_ms": 1e3 * v / (b * k), "speedup_vs_loop": t[("loop", None, 1)] / v,
+                     "max_abs_diff_vs_loop": float(np.max(np.abs(np.asarray(fns[key]()) - ref))),
+                     "temp_mb": None if m is None else m.temp_size_in_bytes / 2**20})
+    return {
+        "name": "ensemble", "device": _device(), "repeats": reps, "rows": rows,
+        "notes": (f"{b} members, {n}^2 unbounded grid, fixed cylinder (radius 0.4..0.55, Re 100..1000, lambda 1e8), "
+                  f"{k} steps per call, float32, interleaved samples, median, one process with the host split into "
+                  f"{n_dev} CPU devices (jax_num_cpu_devices). loop = a Python loop over the members' jitted single "
+                  "runs (device 0); vmap = jvortex.workflows.ensemble.make_ensemble (one vmap, device 0); batch_size=k = "
+                  "lax.map over chunks of k vmapped members; mesh = the same call with mesh= over all the CPU "
+                  "devices (jax.shard_map). Goal: >= 1.5x the loop on 2 CPU cores. temp_mb: XLA's temporary "
+                  "buffers of the compiled call."),
+    }
+
+
+# ----------------------------------------------------------------- gradients through long rollouts
+GRAD_BUDGET_BYTES = 2 * 2**30
+
+
+def _grad_case(resolution: int):
+    """The Re 100 cylinder wake (:mod:`jvortex.app.cases.cylinder_wake`) on the box [-3, 5] x [-4, 4]: 256^2 at D/32."""
+    from jvortex.app.cases import cylinder_wake
+
+    p = cylinder_wake.CASE.params({"resolution": resolution, "x0": -3.0, "x1": 5.0, "y0": -4.0, "y1": 4.0,
+                                   "t_end": 1.0, "n_saves": 1})
+    return cylinder_wake.setup(p)
+
+
+def _drag_objective(s, n_steps: int, checkpoint, window: int = 50):
+    """``J(radius)``: the mean drag coefficient over the last ``window`` steps of ``n_steps``."""
+    from jvortex.workflows.rollout import mean_force_coefficients
+    from jvortex.bodies.shapes import Circle
+
+    run = solver.make_simulate(s.config, n_steps, save_fields=False, checkpoint=checkpoint)
+    body = s.params.bodies[0]
+
+    def J(radius):
+        prm = dataclasses.replace(s.params, bodies=(dataclasses.replace(body, shape=Circle(radius)),))
+        return mean_force_coefficients(run(s.state, prm)[1], 0, min(window, n_steps))[0]
+
+    return J
+
+
+def _memory(compiled) -> dict:
+    m = compiled.memory_analysis()
+    if m is None:
+        return {}
+    mib = {k: getattr(m, f"{k}_size_in_bytes") / 2**20 for k in ("temp", "argument", "output", "generated_code")}
+    mib["total"] = mib["temp"] + mib["argument"] + mib["output"]
+    return {f"{k}_mib": v for k, v in mib.items()}
+
+
+def _rss_probe(resolution: int, n_steps: int, checkpoint) -> None:
+    """Subprocess body of ``grad-memory``: prints the RSS before and the peak after one value_and_grad call."""
+    import json
+    import resource
+
+    s = _grad_case(resolution)
+    r0 = jnp.asarray(0.5, s.state.omega.dtype)
+    f = jax.jit(jax.value_and_grad(_drag_objective(s, n_steps, checkpoint))).lower(r0).compile()
+
+    def status(key):
+        with open("/proc/self/status") as fh:
+            return next(int(line.split()[1]) * 1024 for line in fh if line.startswith(key + ":"))
+
+    before, hwm_before = status("VmRSS"), status("VmHWM")
+    v, g = jax.block_until_ready(f(r0))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    print(json.dumps({"rss_before_mib": before / 2**20, "hwm_before_run_mib": hwm_before / 2**20,
+                      "peak_rss_mib": peak / 2**20, "finite": bool(np.isfinite(float(g)))}))
+
+
+def _rss(resolution: int, n_steps: int, checkpoint) -> dict:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    code = f"from jvortex.app.bench import _rss_probe; _rss_probe({resolution}, {n_steps}, {checkpoint!r})"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    r["run_increment_mib"] = max(0.0, r["peak_rss_mib"] - r["rss_before_mib"])
+    return r
+
+
+def grad_memory(quick: bool = False) -> dict:
+    r"""Peak memory of the gradient of a long rollout, with and without checkpointing.
+
+    The Re 100 cylinder wake on [-3, 5] x [-4, 4] (256^2 at D/32; quick: 128^2
+    at D/16; float32, default Config with 2 penalization updates), objective the
+    mean C_D over the last 50 steps, gradient with respect to the radius. For
+    T = 100 and 2,000 steps and each checkpoint policy, XLA's buffer assignment
+    of the compiled ``value_and_grad`` (``memory_analysis()``, compile only: no
+    run) and the memory model of :class:`jvortex.solver.Checkpointing`. Then, in
+    subprocesses, the peak RSS of real calls at short horizons (25 and 50
+    steps, quick: 100 and 200, without checkpointing, extrapolated linearly to
+    2,000 steps; the longer with ``checkpoint=1`` and ``"nested"``) and, full
+    only, of the whole 2,000-step gradient with the recommended
+    ``checkpoint=1``. Rows::
+
+        {"T", "checkpoint", "segments", "temp_mib", "argument_mib", "output_mib", "total_mib",
+         "model_mib" (Checkpointing.peak_states x the state's size), "fits_2gb"}
+
+    and ``rss``: ``{"T", "checkpoint", "peak_rss_mib", "rss_before_mib", "run_increment_mib"}``,
+    ``no_checkpoint_per_step_mib`` (slope of the RSS increments) and
+    ``no_checkpoint_rss_2000_mib`` (its linear extrapolation).
+    """
+    res = 16 if quick else 32
+    s = _grad_case(res)
+    r0 = jnp.asarray(0.5, s.state.omega.dtype)
+    state_mib = sum(np.asarray(x).nbytes for x in jax.tree_util.tree_leaves(s.state)) / 2**20
+    rows = []
+    for T in (100, 2000):
+        for ck in (None, 1, "nested", "binomial"):
+            plan = solver.checkpoint_plan(T, None, ck)
+            t0 = time.perf_counter()
+            compiled = jax.jit(jax.value_and_grad(_drag_objective(s, T, ck))).lower(r0).compile()
+            mem = _memory(compiled)
+            rows.append({"T": T, "checkpoint": ck, "segments": list(plan.segments), **mem,
+                         "model_mib": plan.peak_states(T) * state_mib, "compile_s": time.perf_counter() - t0,
+                         "fits_2gb": mem.get("total_mib", math.inf) * 2**20 <= GRAD_BUDGET_BYTES})
+            del compiled
+    # short horizons, long enough that the residuals show above the process's own ~1.1 GiB peak
+    short = (100, 200) if quick else (25, 50)
+    runs = [(short[0], None), (short[1], None), (short[1], 1), (short[1], "nested")]
+    if not quick:  # the real thing: the whole 2,000-step gradient with the recommended setting (~10 min)
+        runs.append((2000, 1))
+    rss = []
+    for T, ck in runs:
+        rss.append({"T": T, "checkpoint": ck, **_rss(res, T, ck)})
+    slope = (rss[1]["run_increment_mib"] - rss[0]["run_increment_mib"]) / (short[1] - short[0])
+    return {
+        "name": "grad-memory", "device": _device(), "repeats": 1, "grid": list(s.config.grid.shape),
+        "state_mib": state_mib, "rows": rows, "rss": rss, "no_checkpoint_per_step_mib": slope,
+        "no_checkpoint_rss_2000_mib": rss[0]["run_increment_mib"] + slope * (2000 - short[0]),
+        "rss_2000_checkpointed_fits_2gb": (None if quick else rss[-1]["peak_rss_mib"] * 2**20 <= GRAD_BUDGET_BYTES),
+        "notes": ("Compiled value_and_grad of the mean C_D over the last 50 steps w.r.t. the radius (float32). "
+                  "temp/argument/output: XLA's buffer assignment (memory_analysis, compile only); total = their "
+                  "sum, goal <= 2 GiB at T = 2000. model: Checkpointing.peak_states (STEP_RESIDUALS = "
+                  f"{solver.STEP_RESIDUALS} state-sized arrays of residuals per step) x the state's size. rss: "
+                  "peak RSS of one real call in a fresh subprocess (whole process: it includes JAX, the case "
+                  "and compilation, ~0.75 GiB before the call, and a ~1.1 GiB floor at short horizons); "
+                  "run_increment = peak - RSS before the call. Without checkpointing the memory is linear in T, "
+                  "so T = 2000 is extrapolated, not run; the full variant runs the 2,000-step gradient with "
+                  "checkpoint=1 (rss_2000_checkpointed_fits_2gb: its whole-process peak <= 2 GiB)."),
+    }
+
+
+def grad_cost(quick: bool = False, horizons=None) -> dict:
+    r"""Cost of a gradient through T steps: ``value_and_grad`` time / forward time.
+
+    Same case and objective as ``grad-memory`` (256^2 at D/32; quick: 128^2 at
+    D/16), for T = 100 and 2,000 (quick: 25 and 100), with the recommended
+    ``checkpoint=1`` (every step recomputed once; memory ~ T states plus one
+    step's residuals) and ``"nested"``; without checkpointing only where the
+    compiled call needs under 3 GiB. Forward: the jitted objective alone.
+    Samples of all variants of one T alternate (round-robin), one warm-up call
+    each, medians. Rows::
+
+        {"T", "checkpoint", "forward_s", "grad_s" (value_and_grad), "ratio" (goal <= 4),
+         "forward_ms_per_step", "total_mib" (compiled call)}
+
+    ``horizons`` overrides the T values (the full T = 2,000 at 256^2 takes hours
+    on 2 shared cores: ``grad_cost(False, horizons=(100,))`` runs the first).
+    """
+    res, default = (16, (25, 100)) if quick else (32, (100, 2000))
+    horizons = default if horizons is None else tuple(int(T) for T in horizons)
+    reps = _repeats(quick)
+    s = _grad_case(res)
+    r0 = jnp.asarray(0.5, s.state.omega.dtype)
+    rows = []
+    for T in horizons:
+        fns, mem = {"forward": jax.jit(_drag_objective(s, T, None)).lower(r0).compile()}, {}
+        for ck in (1, "nested", None):
+            c = jax.jit(jax.value_and_grad(_drag_objective(s, T, ck))).lower(r0).compile()
+            mem[ck] = _memory(c).get("total_mib", math.nan)
+            if ck is None and not mem[ck] < 3 * 1024:
+                continue
+            fns[ck] = c
+        samples = {k: [] for k in fns}
+        for f in fns.values():
+            jax.block_until_ready(f(r0))
+        for _ in range(reps):
+            for k, f in fns.items():
+                t0 = time.perf_counter()
+                jax.block_until_ready(f(r0))
+                samples[k].append(time.perf_counter() - t0)
+        med = {k: float(np.median(v)) for k, v in samples.items()}
+        for ck in (1, "nested", None):
+            row = {"T": T, "checkpoint": ck, "forward_s": med["forward"],
+                   "forward_ms_per_step": 1e3 * med["forward"] / T, "total_mib": mem[ck]}
+            if ck in med:
+                row.update(grad_s=med[ck], ratio=med[ck] / med["forward"])
+            else:
+                row.update(grad_s=None, ratio=None, skipped=f"needs {mem[ck]:.0f} MiB")
+            rows.append(row)
+    return {
+        "name": "grad-cost", "device": _device(), "repeats": reps, "grid": list(s.config.grid.shape), "rows": rows,
+        "notes": ("value_and_grad of the mean C_D over the last 50 steps w.r.t. the radius / the forward "
+                  "objective, same T, float32, interleaved samples (medians); goal ratio <= 4. checkpoint=1 "
+                  "stores one state per step and recomputes each step once in the backward pass; 'nested' "
+                  "adds a second level (one more recomputation, O(sqrt T) states). Timings on a shared "
+                  "machine are noisy: compare ratios, not absolute times."),
+    }
+
+
+BENCHMARKS: dict[str, Callable[[bool], dict]] = {
+    "step-cost": step_cost,
+    "remesh": remesh_cost,
+    "vs-jaxcfd": vs_jaxcfd,
+    "bodies": bodies_overhead,
+    "coupling": coupling_overhead,
+    "ensemble": ensemble,
+    "grad-cost": grad_cost,
+    "grad-memory": grad_memory,
+}

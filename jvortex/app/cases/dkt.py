@@ -1,0 +1,128 @@
+r"""Drafting, kissing and tumbling of two settling discs (Uhlmann 2005 setup).
+
+Setup (cgs; Uhlmann 2005, J. Comput. Phys. 209, 448-476, also Koblitz et al.
+2017, J. Comput. Phys. 343, 414-431): a closed channel 8d wide and 24d tall,
+d = 0.25, :math:`\rho_s/\rho_f = 1.5`, :math:`\nu = 0.01`, g = 981; the
+discs start 4d and 6d below the top, on the axis but for a lateral offset of
+:math:`\pm d/250`. The trailing disc falls in the leading one's wake and
+catches up (drafting), the two touch (kissing), and the pair turns across
+the fall (tumbling).
+
+Measured: the gap :math:`|X_1 - X_2| - d` at every step (it must stay >= 0:
+no overlap), the kissing time (the gap first within twice the collision
+range :math:`\varepsilon_c`) and the tumbling time (the line of centres turns
+past 45 degrees from the vertical).
+The published kissing time could not be found in a source we could read
+(docs/references/free_bodies.md): it is reported, not checked.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from jvortex.app.plotting import bodies_now, figure, plot_trajectories, save
+from jvortex.app.runner import run_setup
+from jvortex.app.cases import sedimentation
+from jvortex.app.cases.base import Case, Check, Validation
+
+CITATION = ("Uhlmann (2005), J. Comput. Phys. 209, 448-476; Koblitz, Lovett, Nikiforakis & Henshaw (2017), "
+            "J. Comput. Phys. 343, 414-431 (setup); Glowinski et al. (2001), J. Comput. Phys. 169, 363-426")
+
+DEFAULTS = dict(sedimentation.DEFAULTS, nu=0.01, density=1.5, t_end=0.4, resolution=16)
+# d/h = 16 kisses at 0.164 s but reaches the floor before it tumbles; d/h = 24 kisses at 0.168 s and tumbles at 0.289 s
+FULL = {"resolution": 24}
+QUICK = {"resolution": 16, "t_end": 0.05}
+
+
+def centres(p):
+    r"""The discs' initial centres ``[leading, trailing]``: on the channel's axis :math:`x = W/2`
+    offset by :math:`\mp d/250`, at 6d and 4d below the top (Uhlmann 2005).
+    """
+    d, top, x = p["d"], p["height"], p["width"] / 2
+    return [(x - d / 250, top - 6 * d), (x + d / 250, top - 4 * d)]  # leading, trailing
+
+
+def setup(p):
+    r"""Two free discs released from rest at :func:`centres` in the closed container of
+    :mod:`jvortex.app.cases.sedimentation` (8d x 24d, :math:`\rho_s/\rho_f = 1.5`, :math:`\nu = 0.01`,
+    g = 981, cgs).
+    """
+    return sedimentation.setup(p, centres(p))
+
+
+def events(t, X, d, eps_c):
+    """``(gap, t_kiss, t_tumble)``: the gap at every step, the first time it is within ``2 eps_c``
+    (where the collision force is appreciable; the elastic model holds the discs about ``eps_c`` apart),
+    and the first time after that the line of centres is closer to horizontal than to vertical (the pair
+    has turned across the fall) while both discs are more than ``2 d`` above the floor."""
+    gap = np.linalg.norm(X[:, 0] - X[:, 1], axis=-1) - d
+    kiss = np.nonzero(gap < 2 * eps_c)[0]
+    t_kiss = float(t[kiss[0]]) if len(kiss) else float("nan")
+    aloft = np.minimum(X[:, 0, 1], X[:, 1, 1]) > 2 * d
+    across = np.abs(X[:, 1, 0] - X[:, 0, 0]) > np.abs(X[:, 1, 1] - X[:, 0, 1])
+    after = np.nonzero(across & aloft & (t >= (t_kiss if len(kiss) else np.inf)))[0]
+    t_tumble = float(t[after[0]]) if len(after) else float("nan")
+    return gap, t_kiss, t_tumble
+
+
+def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""Drafting, kissing and tumbling at d/h = 24 to t = 0.4 s (``quick``: d/h = 16 to t = 0.05 s).
+
+    Checks: no overlap (the gap :math:`|X_1 - X_2| - d \ge 0` at every step); in the full run, drafting
+    (the trailing disc falls faster before the kiss), a kiss (:func:`events`: gap below
+    :math:`2\varepsilon_c`) and a tumble after it. The kissing time is reported, not compared: no
+    readable source gives it. Draws ``<outdir>/dkt.png`` and ``dkt-vorticity.png``.
+    """
+    p = CASE.params(QUICK if quick else FULL)
+    s = setup(p)
+    state, hist = run_setup(s, progress=False, desc="DKT")
+    t = np.asarray(hist["series"]["t"])
+    X = np.asarray(hist["series"]["position"])[:, 1:]
+    V = np.asarray(hist["series"]["velocity"])[:, 1:]
+    eps_c = p["collision_range"] * s.config.grid.h
+    gap, t_kiss, t_tumble = events(t, X, p["d"], eps_c)
+    before = t < (t_kiss if np.isfinite(t_kiss) else np.inf)
+    drafting = bool(np.any(V[before, 1, 1] < V[before, 0, 1] - 1e-3 * sedimentation.u_ref(p)))
+    checks = [Check("no overlap: minimum gap over all steps (cm)", float(gap.min()), 0.0, ">= 0", bool(gap.min() >= 0))]
+    if not quick:
+        checks += [
+            Check("drafting: the trailing disc falls faster before the kiss", float(np.min(V[before, 1, 1] - V[before, 0, 1])),
+                  "< 0", "trailing faster", drafting),
+            Check("kissing time t_kiss (s; gap < 2 collision ranges) [reference not found: reported]", t_kiss, None,
+                  "occurs", bool(np.isfinite(t_kiss))),
+            Check("tumbling time (s; the line of centres past 45 deg, above the floor)", t_tumble, None,
+                  "occurs after the kiss",
+                  bool(np.isfinite(t_tumble))),
+        ]
+    rows = [{"resolution": p["resolution"], "dt": float(s.params.dt), "steps": int(state.step),
+             "t_kiss": round(t_kiss, 4), "t_tumble": round(t_tumble, 4), "min_gap_over_d": round(float(gap.min() / p["d"]), 4),
+             "wall_time_s": round(hist["wall_time"], 1)}]
+    fig, axes = figure(1, 2, figsize=(12, 4))
+    for k, name in ((0, "leading"), (1, "trailing")):
+        axes[0].plot(t, X[:, k, 1], label=f"{name}: y")
+    axes[0].set(xlabel="t (s)", ylabel="height (cm)", title="DKT: heights")
+    for tt, lab in ((t_kiss, "kiss"), (t_tumble, "tumble")):
+        if np.isfinite(tt):
+            axes[0].axvline(tt, ls=":", color="k")
+            axes[0].text(tt, axes[0].get_ylim()[1], lab, va="top", fontsize=8)
+    axes[0].legend(fontsize=8)
+    axes[1].semilogy(t, np.maximum(gap, 1e-6) / p["d"])
+    axes[1].axhline(eps_c / p["d"], ls="--", color="0.5", label="collision range")
+    axes[1].set(xlabel="t (s)", ylabel="gap / d", title="gap between the discs")
+    axes[1].legend(fontsize=8)
+    fig_path = save(fig, os.path.join(outdir, "dkt.png"))
+    plot_trajectories(s.config.grid, state.omega, hist["series"], bodies_now(s.params, state),
+                      os.path.join(outdir, "dkt-vorticity.png"), f"t = {float(state.t):.2f} s", vmax=s.extras["vmax"])
+    return Validation("dkt", CITATION, checks, fig_path, rows,
+                      notes="The published kissing time is not in a source we could read; it is reported, not checked.")
+
+
+CASE = Case(
+    name="dkt",
+    description="drafting, kissing and tumbling of two settling discs (Uhlmann 2005 setup)",
+    defaults=DEFAULTS,
+    setup=setup,
+    validate=validate,
+)

@@ -1,0 +1,324 @@
+r"""Rigid bodies with prescribed motion, and their level sets.
+
+A :class:`Body` is a shape (:mod:`jvortex.bodies.shapes`, defined in the body frame)
+and a motion: a pure function of time that gives the body's pose, position
+:math:`X(t)` and angle :math:`\theta(t)`. Velocities and accelerations are
+the exact time derivatives of the pose (``jax.jvp``), so a new motion only
+has to define ``pose``.
+
+The level set moves exactly with the rigid motion and is never advected
+numerically (Coquerelle & Cottet 2008, J. Comput. Phys. 227, 9121-9137):
+
+.. math::  \phi(x, t) = \phi_0\big(R(\theta(t))^T (x - X(t))\big),
+
+and the rigid velocity field of the body is
+:math:`\bar u(x, t) = V(t) + \Omega(t)\,\hat z\times(x - X(t))` in 2-D.
+Convention: :math:`\phi > 0` inside the solid.
+
+Motions (all pytrees; every field is a differentiable leaf):
+
+* :class:`Fixed` — at rest;
+* :class:`ConstantVelocity` — :math:`X = X_0 + V t`;
+* :class:`ImpulsiveStart` — at rest until ``t_start``, then :math:`X = X_0 + V (t - t_\mathrm{start})`;
+* :class:`Oscillating` — :math:`X = X_0 + A \sin(2\pi f t + \varphi)` (in-line or transverse by the direction of ``A``);
+* :class:`Rotating` — about a fixed centre, :math:`\theta = \theta_0 + \Omega t`;
+* :class:`Sliding` — a surface moving along itself at velocity :math:`V` while
+  the level set stays put: the moving wall of a Couette flow or a conveyor belt
+  (only meaningful for shapes invariant along :math:`V`, such as a wall that
+  spans a periodic axis);
+* :class:`Free` — a free rigid body of density :math:`\rho_s`: its motion comes
+  from the flow (two-way coupling, :mod:`jvortex.bodies.coupling`). Its fields are the
+  initial conditions; the evolving pose and velocity live in
+  ``State.kinematics`` (:class:`Kinematics`), and during a step the body moves
+  at constant velocity from the pose of the step's start (:func:`at`).
+
+Rotation is 2-D only for now; in 3-D the angle is ignored (bodies translate).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+__all__ = [
+    "Body",
+    "Fixed",
+    "ConstantVelocity",
+    "ImpulsiveStart",
+    "Oscillating",
+    "Rotating",
+    "Sliding",
+    "Free",
+    "Kinematics",
+    "is_free",
+    "kinematics",
+    "at",
+    "pose",
+    "velocity",
+    "acceleration",
+    "level_set",
+    "rigid_velocity",
+    "displacement",
+]
+
+
+def _pytree(cls):
+    fields = [f.name for f in dataclasses.fields(cls)]
+    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
+
+
+def _vec(x):
+    return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
+def _scalar(x):
+    return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Fixed:
+    """A body at rest at ``position`` with orientation ``angle``."""
+
+    position: Any
+    angle: Any = 0.0
+
+    def pose(self, t):
+        # independent of t, so that jit hoists a fixed body's level set out of a time loop
+        return _vec(self.position), _scalar(self.angle)
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class ConstantVelocity:
+    r"""Translation at constant velocity, :math:`X(t) = X_0 + V t`."""
+
+    position: Any
+    velocity: Any
+    angle: Any = 0.0
+
+    def pose(self, t):
+        return _vec(self.position) + _vec(self.velocity) * t, _scalar(self.angle) + 0 * t
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class ImpulsiveStart:
+    r"""At rest until ``t_start``, then constant velocity:
+    :math:`X(t) = X_0 + V\max(t - t_\mathrm{start}, 0)`; the velocity at
+    ``t = t_start`` itself is ``V`` (the motion has started)."""
+
+    position: Any
+    velocity: Any
+    t_start: Any = 0.0
+    angle: Any = 0.0
+
+    def pose(self, t):
+        tau = jnp.where(t >= self.t_start, t - self.t_start, 0.0 * t)
+        return _vec(self.position) + _vec(self.velocity) * tau, _scalar(self.angle) + 0 * t
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Oscillating:
+    r"""Harmonic translation :math:`X(t) = X_0 + A\sin(2\pi f t + \varphi)`.
+
+    ``amplitude`` is a vector: along the free stream for in-line, across it
+    for transverse oscillation.
+    """
+
+    position: Any
+    amplitude: Any
+    frequency: Any
+    phase: Any = 0.0
+    angle: Any = 0.0
+
+    def pose(self, t):
+        s = jnp.sin(2 * jnp.pi * self.frequency * t + self.phase)
+        return _vec(self.position) + _vec(self.amplitude) * s, _scalar(self.angle) + 0 * t
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Rotating:
+    r"""Rotation about a fixed centre, :math:`\theta(t) = \theta_0 + \Omega t` (2-D)."""
+
+    position: Any
+    angular_velocity: Any
+    angle: Any = 0.0
+
+    def pose(self, t):
+        return _vec(self.position) + 0 * t, _scalar(self.angle) + self.angular_velocity * t
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Sliding:
+    r"""A surface sliding along itself: fixed level set, rigid velocity :math:`V`.
+
+    The pose does not change, but :func:`velocity` returns ``velocity``: the
+    penalization drives the flow inside the body to :math:`V`. Use it for
+    walls that span a periodic axis (a Couette flow's moving walls), where a
+    translation along the wall leaves the wall in place.
+    """
+
+    position: Any
+    velocity: Any
+    angle: Any = 0.0
+
+    def pose(self, t):
+        return _vec(self.position), _scalar(self.angle)
+
+    def rates(self, t):
+        return _vec(self.velocity), 0.0 * _scalar(self.angle)
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Free:
+    r"""A free rigid body of density ``density`` (the ratio :math:`\rho_s/\rho_f`, > 0).
+
+    The fields are the initial pose and velocity at time ``t0``; within a step
+    the body moves at constant velocity, :math:`X(t) = X_0 + V(t - t_0)`,
+    :math:`\theta(t) = \theta_0 + \Omega(t - t_0)`. The solver replaces them at
+    every step with the state's :class:`Kinematics` (:func:`at`). The shape's
+    centroid must be its origin (the body rotates about it).
+    """
+
+    position: Any
+    velocity: Any = None
+    angle: Any = 0.0
+    angular_velocity: Any = 0.0
+    density: Any = 1.0
+    t0: Any = 0.0
+
+    def pose(self, t):
+        tau = t - self.t0
+        v = 0 * _vec(self.position) if self.velocity is None else _vec(self.velocity)
+        return _vec(self.position) + v * tau, _scalar(self.angle) + self.angular_velocity * tau
+
+
+def is_free(body) -> bool:
+    """Whether ``body`` is a free body (its motion is :class:`Free`)."""
+    return isinstance(body.motion, Free)
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Kinematics:
+    """The poses and velocities of all bodies at one time (leading axis: body).
+
+    ``position`` and ``velocity`` are ``(n, d)``; ``angle`` and
+    ``angular_velocity`` are ``(n,)`` (2-D; zero in 3-D).
+    """
+
+    position: Any
+    angle: Any
+    velocity: Any
+    angular_velocity: Any
+
+
+def kinematics(bodies, t, dtype=None) -> Kinematics:
+    """The :class:`Kinematics` of ``bodies`` at time ``t`` (free bodies: their own fields at ``t0``)."""
+    dtype = dtype or jnp.result_type(float)
+    X, th, V, W = [], [], [], []
+    for b in bodies:
+        if is_free(b):
+            m = b.motion
+            x, a = _vec(m.position), _scalar(m.angle)
+            v, w = (0 * x if m.velocity is None else _vec(m.velocity)), _scalar(m.angular_velocity)
+        else:
+            (x, a), (v, w) = pose(b, t), velocity(b, t)
+        X.append(jnp.asarray(x, dtype)), th.append(jnp.asarray(a, dtype))
+        V.append(jnp.asarray(v, dtype)), W.append(jnp.asarray(w, dtype))
+    if not bodies:
+        return Kinematics(jnp.zeros((0, 0), dtype), jnp.zeros(0, dtype), jnp.zeros((0, 0), dtype), jnp.zeros(0, dtype))
+    return Kinematics(jnp.stack(X), jnp.stack(th), jnp.stack(V), jnp.stack(W))
+
+
+def at(body: Body, kin: Kinematics, i: int, t) -> Body:
+    """Body ``i`` of a state: a free body moved to the pose and velocity ``kin[i]`` at time ``t``; others unchanged."""
+    if not is_free(body):
+        return body
+    m = dataclasses.replace(body.motion, position=kin.position[i], angle=kin.angle[i], velocity=kin.velocity[i],
+                            angular_velocity=kin.angular_velocity[i], t0=t)
+    return Body(body.shape, m)
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Body:
+    """A rigid body: a shape in its own frame and a prescribed motion."""
+
+    shape: Any
+    motion: Any
+
+
+def pose(body: Body, t):
+    """``(X, theta)``: position ``(d,)`` and angle at time ``t``."""
+    return body.motion.pose(jnp.asarray(t, jnp.result_type(float)))
+
+
+def velocity(body: Body, t):
+    r"""``(V, Omega)``: :math:`dX/dt` and :math:`d\theta/dt` at ``t`` (exact, by ``jax.jvp``).
+
+    A motion with a ``rates(t)`` method (:class:`Sliding`) gives its velocity directly.
+    """
+    t = jnp.asarray(t, jnp.result_type(float))
+    if hasattr(body.motion, "rates"):
+        return body.motion.rates(t)
+    _, (v, w) = jax.jvp(body.motion.pose, (t,), (jnp.ones_like(t),))
+    return v, w
+
+
+def acceleration(body: Body, t):
+    r"""``(dV/dt, dOmega/dt)`` at ``t`` (exact, by nested ``jax.jvp``)."""
+    t = jnp.asarray(t, jnp.result_type(float))
+    _, (a, alpha) = jax.jvp(lambda s: velocity(body, s), (t,), (jnp.ones_like(t),))
+    return a, alpha
+
+
+def _rotation(theta, d):
+    if d != 2:
+        return jnp.eye(d, dtype=jnp.result_type(theta))
+    c, s = jnp.cos(theta), jnp.sin(theta)
+    return jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
+
+
+def displacement(x, X, period=None):
+    r""":math:`x - X` at points ``x`` ``(..., d)``; along axes with a ``period`` :math:`L`, the nearest image
+    :math:`r - L\,\mathrm{round}(r/L)` (so a body crossing a periodic edge reappears on the other side)."""
+    r = x - jnp.asarray(X).astype(x.dtype)
+    if period is None:
+        return r
+    cols = [r[..., k] if p is None else r[..., k] - p * jnp.round(r[..., k] / p) for k, p in enumerate(period)]
+    return jnp.stack(cols, axis=-1)
+
+
+def level_set(body: Body, x, t, period=None):
+    r""":math:`\phi(x, t) = \phi_0(R^T(x - X))` at points ``x`` of shape ``(..., d)``.
+
+    ``period``: per axis, the box length of a periodic axis or ``None``
+    (:func:`displacement`).
+    """
+    X, theta = pose(body, t)
+    d = x.shape[-1]
+    R = _rotation(theta, d).astype(x.dtype)
+    y = displacement(x, X, period) @ R  # rows: R^T (x - X)
+    return body.shape(y)
+
+
+def rigid_velocity(body: Body, x, t, period=None):
+    r"""The body's velocity field :math:`V + \Omega\hat z\times(x - X)`, shape ``(d, ...)`` for ``x`` of shape ``(..., d)``."""
+    X, _ = pose(body, t)
+    V, w = velocity(body, t)
+    d = x.shape[-1]
+    V = V.astype(x.dtype)
+    if d == 2:
+        r = displacement(x, X, period)
+        w = jnp.asarray(w, x.dtype)
+        return jnp.stack([V[0] - w * r[..., 1], V[1] + w * r[..., 0]])
+    return jnp.broadcast_to(V.reshape((d,) + (1,) * (x.ndim - 1)), (d,) + x.shape[:-1])

@@ -1,0 +1,140 @@
+r"""Flow diagnostics: invariants and the Lagrangian CFL number.
+
+With node volume :math:`v = h^d`:
+
+* circulation :math:`\Gamma = \sum_j \omega_j v` (2-D; in 3-D the vector sum),
+* linear impulse :math:`I = \int x\times\omega\,dx` in 2-D,
+  :math:`I = (\int y\omega, -\int x\omega)`; in 3-D
+  :math:`I = \tfrac12\int x\times\omega\,dx` (Saffman 1992, ch. 3),
+* enstrophy :math:`\mathcal E = \int |\omega|^2 dx`,
+* kinetic energy :math:`K = \tfrac12\int |u - U_\infty|^2 dx` over the box,
+* :math:`\max|\omega|` and the Lagrangian CFL number
+  :math:`\Delta t\,\|\nabla u\|_\infty` with
+  :math:`\|\nabla u\|_\infty = \max_x\max_{ij}|\partial_j u_i|`.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from jvortex.core.grid import Grid
+from jvortex.core.operators import make_gradient
+from jvortex.core.poisson import make_velocity_solver
+
+__all__ = ["make_diagnostics", "DIAGNOSTICS", "impulse", "impulse_force", "force_coefficients", "strouhal"]
+
+DIAGNOSTICS = ("circulation", "impulse", "enstrophy", "energy", "max_vorticity", "lagrangian_cfl")
+
+
+def impulse(grid: Grid, omega):
+    r"""The linear impulse :math:`I = \int x\times\omega\,dx` (2-D: :math:`(\int y\omega, -\int x\omega)`;
+    3-D: :math:`\tfrac12\int x\times\omega`) of a grid field, by the node sum."""
+    x = [jnp.asarray(m, omega.dtype) for m in grid.mesh()]
+    vol = grid.cell_volume
+    if grid.ndim == 2:
+        return jnp.stack([jnp.sum(x[1] * omega), -jnp.sum(x[0] * omega)]) * vol
+    cross = jnp.stack([x[1] * omega[2] - x[2] * omega[1], x[2] * omega[0] - x[0] * omega[2],
+                       x[0] * omega[1] - x[1] * omega[0]])
+    return 0.5 * jnp.sum(cross, axis=(1, 2, 3)) * vol
+
+
+def make_diagnostics(grid: Grid, velocity=None):
+    r"""Return ``diagnostics(omega, dt) -> dict`` of the quantities in :data:`DIAGNOSTICS`.
+
+    By node sums with :math:`v = h^d`: circulation :math:`\sum_j\omega_j v`, impulse
+    (:func:`impulse`), enstrophy :math:`\sum_j|\omega_j|^2 v`, energy
+    :math:`\tfrac12\sum_j|u_j|^2 v` of the induced velocity (without :math:`U_\infty`),
+    :math:`\max|\omega|` and the Lagrangian CFL number :math:`\Delta t\max|\partial_j u_i|`.
+
+    ``velocity`` is the closure of :func:`~jvortex.core.poisson.make_velocity_solver`
+    (built here when not given).
+    """
+    velocity = velocity or make_velocity_solver(grid)
+    grad = make_gradient(grid)
+    vol = grid.cell_volume
+
+    def diagnostics(omega, dt):
+        u = velocity(omega)
+        if grid.ndim == 2:
+            circ = jnp.sum(omega) * vol
+            enstrophy = jnp.sum(omega**2) * vol
+            maxw = jnp.max(jnp.abs(omega))
+        else:
+            circ = jnp.sum(omega, axis=(1, 2, 3)) * vol
+            enstrophy = jnp.sum(omega**2) * vol
+            maxw = jnp.sqrt(jnp.max(jnp.sum(omega**2, axis=0)))  # sqrt outside: no 0 * inf in the gradient
+        energy = 0.5 * jnp.sum(u**2) * vol
+        lcfl = dt * jnp.max(jnp.abs(grad(u)))
+        return {
+            "circulation": circ,
+            "impulse": impulse(grid, omega),
+            "enstrophy": enstrophy,
+            "energy": energy,
+            "max_vorticity": maxw,
+            "lagrangian_cfl": lcfl,
+        }
+
+    return diagnostics
+
+
+def impulse_force(t, impulse):
+    r"""The total hydrodynamic force on the bodies from the vortical impulse.
+
+    For an unbounded flow at rest at infinity (in the frame of
+    :math:`U_\infty`), with the bodies' interiors counted as fluid (as
+    penalization does), the force on the bodies is
+    :math:`F = -\rho_f\, dI/dt + \rho_f\sum_i|S_i|\dot{\bar V}_i`
+    with :math:`I = \int x\times\omega\,dx` (Saffman 1992, §3.2; Koumoutsakos &
+    Leonard 1995, J. Fluid Mech. 296, eq. 2.12). This returns
+    :math:`-dI/dt` (per unit density) by second-order central differences
+    of the per-step impulse history (``Trajectory.history["impulse"]``, which
+    includes what the outflow removed), at the midpoints of ``t``, so it
+    equals the force of non-accelerating bodies.
+
+    Returns ``(t_mid, force)`` with ``force`` of shape ``(len(t) - 1, d)``.
+    """
+    import numpy as np
+
+    t = np.asarray(t, float)
+    impulse = np.asarray(impulse, float)
+    if t.ndim != 1 or impulse.shape[0] != t.shape[0] or t.shape[0] < 2:
+        raise ValueError(f"t.shape={t.shape}, impulse.shape={impulse.shape}: expected (n,) and (n, d) with n >= 2")
+    return 0.5 * (t[1:] + t[:-1]), -np.diff(impulse, axis=0) / np.diff(t)[:, None]
+
+
+def force_coefficients(force, u_ref, length, rho: float = 1.0):
+    r"""Dimensionless force :math:`C = F/(\tfrac12\rho U^2 L)` (2-D: per unit span).
+
+    With ``force`` ``(..., 2)`` and the stream along x, ``C[..., 0]`` is
+    :math:`C_D` and ``C[..., 1]`` is :math:`C_L`.
+    """
+    import numpy as np
+
+    if not (u_ref > 0 and length > 0 and rho > 0):
+        raise ValueError(f"u_ref={u_ref!r}, length={length!r}, rho={rho!r}: must all be > 0")
+    return np.asarray(force) / (0.5 * rho * u_ref**2 * length)
+
+
+def strouhal(t, lift, length, u_ref, t_min: float | None = None):
+    r"""Strouhal number :math:`St = f L / U` of the dominant frequency of a lift signal.
+
+    The frequency is the inverse of the mean spacing of the up-crossings (zero
+    crossings of the signal minus its mean over ``t >= t_min``, located by
+    linear interpolation), which is accurate to a fraction of a percent over a
+    few periods, unlike an FFT peak on a short record. Returns ``nan`` when
+    there are fewer than two full periods.
+    """
+    import numpy as np
+
+    t = np.asarray(t, float)
+    y = np.asarray(lift, float)
+    if t_min is not None:
+        keep = t >= t_min
+        t, y = t[keep], y[keep]
+    y = y - y.mean()
+    up = np.nonzero((y[:-1] < 0) & (y[1:] >= 0))[0]
+    if len(up) < 3:
+        return float("nan")
+    tc = t[up] - y[up] * (t[up + 1] - t[up]) / (y[up + 1] - y[up])
+    period = (tc[-1] - tc[0]) / (len(tc) - 1)
+    return float(length / (period * u_ref))

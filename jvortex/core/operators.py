@@ -1,0 +1,168 @@
+r"""Differential operators on a :class:`~jvortex.core.grid.Grid`.
+
+Spectral (exact for band-limited fields) on periodic axes, centred finite
+differences with zero values outside the box on unbounded axes. Builders
+precompute wavenumbers once per grid and return pure closures.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jvortex.core.grid import Grid
+
+__all__ = ["wavenumbers", "make_gradient", "make_curl", "make_diffusion"]
+
+
+def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> list[np.ndarray]:
+    """Angular wavenumbers per axis, broadcastable to the (r)FFT of a grid field.
+
+    The last axis uses ``rfftfreq`` when ``rfft`` is true. With
+    ``zero_nyquist`` the Nyquist wavenumber of even axes is set to zero (used
+    for odd derivatives, which must keep real fields real).
+    """
+    ks = []
+    for a, (n, h) in enumerate(zip(grid.shape, grid.spacing)):
+        last = a == grid.ndim - 1
+        k = 2 * np.pi * (np.fft.rfftfreq(n, h) if (rfft and last) else np.fft.fftfreq(n, h))
+        if zero_nyquist and n % 2 == 0:
+            k = np.where(np.isclose(np.abs(k), np.pi / h), 0.0, k)
+        shape = [1] * grid.ndim
+        shape[a] = k.size
+        ks.append(k.reshape(shape))
+    return ks
+
+
+def _extrapolate_ghosts(f, axis):
+    """Two ghost nodes on each side by cubic extrapolation of the nearest four.
+
+    Fields such as the velocity do not vanish at the edge of an unbounded box,
+    so zero padding would fake a jump there; with cubic ghosts the centred
+    stencil stays third-order accurate up to the edge.
+    """
+    n = f.shape[axis]
+    t = lambda i: jax.lax.index_in_dim(f, i % n, axis)  # noqa: E731
+    lo1 = 4 * t(0) - 6 * t(1) + 4 * t(2) - t(3)
+    lo2 = 4 * lo1 - 6 * t(0) + 4 * t(1) - t(2)
+    hi1 = 4 * t(-1) - 6 * t(-2) + 4 * t(-3) - t(-4)
+    hi2 = 4 * hi1 - 6 * t(-1) + 4 * t(-2) - t(-3)
+    return jnp.concatenate([lo2, lo1, f, hi1, hi2], axis=axis)
+
+
+def _fd_derivative(f, axis, h, periodic=False):
+    """Fourth-order centred first derivative: wrapped ghosts on a periodic axis,
+    cubic-extrapolated ghosts at the edges of an unbounded one."""
+    g = jnp.pad(f, [(2, 2) if a == axis else (0, 0) for a in range(f.ndim)], mode="wrap") if periodic \
+        else _extrapolate_ghosts(f, axis)
+    n = f.shape[axis]
+
+    def sl(k):
+        return jax.lax.slice_in_dim(g, 2 + k, 2 + k + n, axis=axis)
+
+    return (8 * (sl(1) - sl(-1)) - (sl(2) - sl(-2))) / (12 * h)
+
+
+def make_gradient(grid: Grid):
+    r"""Return ``grad(f) -> (..., ndim, *shape)``: derivatives of each field along each axis.
+
+    Spectral (:math:`\widehat{\partial_a f} = i k_a\hat f`, Nyquist mode dropped) when every axis
+    is periodic, the fourth-order centred finite difference
+    :math:`(8(f_{i+1} - f_{i-1}) - (f_{i+2} - f_{i-2}))/(12h)` otherwise (cubic-extrapolated
+    ghost nodes at unbounded edges, wrap on periodic axes).
+    """
+    axes = tuple(range(-grid.ndim, 0))
+    if grid.all_periodic:
+        ks = [jnp.asarray(k) for k in wavenumbers(grid, zero_nyquist=True)]
+
+        def grad(f):
+            fh = jnp.fft.rfftn(f, axes=axes)
+            parts = [jnp.fft.irfftn(1j * k.astype(fh.real.dtype) * fh, s=grid.shape, axes=axes) for k in ks]
+            return jnp.stack([p.astype(f.dtype) for p in parts], axis=-grid.ndim - 1)
+
+        return grad
+
+    def grad_fd(f):
+        lead = f.ndim - grid.ndim
+        parts = [_fd_derivative(f, lead + a, grid.h, grid.periodic[a]) for a in range(grid.ndim)]
+        return jnp.stack(parts, axis=-grid.ndim - 1)
+
+    return grad_fd
+
+
+def make_curl(grid: Grid):
+    r"""Return ``curl(v)`` by fourth-order centred finite differences on any grid.
+
+    2-D: :math:`\nabla\times v = \partial_x v_y - \partial_y v_x` for ``v`` of
+    shape ``(2, nx, ny)``; 3-D: the vector curl of ``(3, nx, ny, nz)``. Finite
+    differences (wrapped on periodic axes) rather than spectral derivatives even
+    on periodic grids: the fields curled here (penalization corrections) are
+    only :math:`C^1` across a body's edge, where a spectral derivative rings.
+    On a compactly supported field the sum of the result over the grid is zero
+    to round-off (the stencil telescopes), so a curl never adds circulation.
+    """
+    nd = grid.ndim
+    d = [lambda f, a=a: _fd_derivative(f, a, grid.h, grid.periodic[a]) for a in range(nd)]
+
+    def curl(v):
+        if nd == 2:
+            return d[0](v[1]) - d[1](v[0])
+        return jnp.stack([d[1](v[2]) - d[2](v[1]), d[2](v[0]) - d[0](v[2]), d[0](v[1]) - d[1](v[0])])
+
+    return curl
+
+
+def make_diffusion(grid: Grid):
+    r"""Return ``diffuse(omega, nu_dt)``: one step of :math:`\partial_t\omega = \nu\Delta\omega`.
+
+    The Laplacian is a sum of commuting one-axis operators, so
+    :math:`e^{\nu\Delta t\Delta} = \prod_a e^{\nu\Delta t\,\partial_a^2}` exactly:
+    periodic axes get the exact spectral factor :math:`e^{-\nu\Delta t k_a^2}`,
+    unbounded axes an explicit Euler step of the second-order 3-point
+    Laplacian with zero values outside the box (stable for
+    :math:`\nu\Delta t/h^2 \le 1/(2 d_u)`, :math:`d_u` the number of unbounded
+    axes; see :func:`jvortex.solver.stable_dt`).
+    """
+    per = [a for a in range(grid.ndim) if grid.periodic[a]]
+    unb = [a for a in range(grid.ndim) if not grid.periodic[a]]
+    nd = grid.ndim
+    if per:
+        k2 = 0.0
+        for j, a in enumerate(per):
+            n, h = grid.shape[a], grid.spacing[a]
+            last = j == len(per) - 1
+            k = 2 * np.pi * (np.fft.rfftfreq(n, h) if last else np.fft.fftfreq(n, h))
+            shape = [1] * len(per)
+            shape[j] = k.size
+            k2 = k2 + (k**2).reshape(shape)
+        k2 = np.asarray(k2)
+
+    def diffuse(omega, nu_dt):
+        lead = omega.ndim - nd
+        out = omega
+        if per:
+            axes = tuple(lead + a for a in per)
+            # move the periodic axes to the end so that broadcasting of k2 is simple
+            src = axes
+            dst = tuple(range(out.ndim - len(per), out.ndim))
+            moved = jnp.moveaxis(out, src, dst)
+            fh = jnp.fft.rfftn(moved, axes=dst)
+            fh = fh * jnp.exp(-nu_dt * jnp.asarray(k2, dtype=omega.dtype))
+            moved = jnp.fft.irfftn(fh, s=tuple(grid.shape[a] for a in per), axes=dst).astype(omega.dtype)
+            out = jnp.moveaxis(moved, dst, src)
+        if unb:
+            lap = 0.0
+            for a in unb:
+                ax = lead + a
+                pad = [(0, 0)] * out.ndim
+                pad[ax] = (1, 1)
+                g = jnp.pad(out, pad)
+                n = grid.shape[a]
+                lap = lap + (
+                    jax.lax.slice_in_dim(g, 2, n + 2, axis=ax) - 2 * out + jax.lax.slice_in_dim(g, 0, n, axis=ax)
+                )
+            out = out + (nu_dt / grid.h**2) * lap
+        return out
+
+    return diffuse

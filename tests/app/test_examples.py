@@ -1,0 +1,20 @@
+"""The example script and the quick-start notebook run top to bottom."""
+
+import os
+import subprocess
+import sys
+
+from conftest import execute_notebook
+
+from conftest import ROOT  # noqa: E402
+
+
+def test_quickstart_script():
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "examples", "quickstart.py")], capture_output=True,
+                         text=True, timeout=600, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert "relative L2 error" in out.stdout
+
+
+def test_quickstart_notebook():
+    execute_notebook(os.path.join(ROOT, "notebooks", "quickstart.ipynb"), ROOT)

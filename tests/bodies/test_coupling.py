@@ -1,0 +1,317 @@
+"""Two-way coupling of free bodies (jvortex.bodies.coupling and the free-body path of the step)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jvortex as jv
+from jvortex.bodies import shapes
+from jvortex.bodies.motions import Body, Fixed, Free
+from jvortex.bodies.coupling import project, update_velocity
+
+
+def _free(position, radius=0.5, **kw):
+    return Body(shapes.Circle(radius), Free(jnp.asarray(position, float), **kw))
+
+
+def _run(config, omega, params, n):
+    state = jv.init_state(config, omega, bodies=params.bodies)
+    step = jax.jit(jv.make_step(config))
+    out = [state]
+    for _ in range(n):
+        state = step(state, params)
+        out.append(state)
+    return out
+
+
+def test_project_recovers_a_rigid_motion():
+    grid = jv.Grid((32, 32), (-1, -1), (1, 1), "unbounded")
+    x = np.stack(grid.mesh(), axis=-1)
+    X = np.array([0.1, -0.05])
+    r = x - X
+    u = np.stack([0.3 - 0.7 * r[..., 1], -0.2 + 0.7 * r[..., 0]])
+    chi = np.exp(-((r**2).sum(-1)) / 0.1)
+    V, W = project(jnp.asarray(u), jnp.asarray(chi), jnp.asarray(r), grid.cell_volume)
+    np.testing.assert_allclose(V, [0.3, -0.2], atol=1e-12)
+    assert float(W) == pytest.approx(0.7, rel=1e-12)
+
+
+def test_update_velocity_reduces_to_projection_at_equal_density():
+    V, W = jnp.array([1.0, 2.0]), 0.3
+    v, w = update_velocity(V, W, jnp.array([0.5, 0.0]), -0.1, 1.0, jnp.array([0.0, -9.8]), 0.01)
+    np.testing.assert_allclose(v, [0.5, 0.0])
+    assert float(w) == pytest.approx(-0.1)
+    v, w = update_velocity(V, W, V, W, 2.0, jnp.array([0.0, -9.8]), 0.01)  # no fluid force: (1 - 1/2) g dt
+    np.testing.assert_allclose(v, [1.0, 2.0 - 0.049])
+
+
+def test_neutral_disk_in_a_uniform_stream_moves_with_it():
+    grid = jv.Grid((64, 64), (0, 0), (4, 4), "periodic")
+    config = jv.Config(grid)
+    params = jv.make_params(0.01, 0.02, (1.0, 0.5), bodies=[_free((2.0, 2.0))])
+    states = _run(config, np.zeros(grid.shape), params, 20)
+    for s in states[1:]:
+        np.testing.assert_allclose(s.kinematics.velocity[0], [1.0, 0.5], atol=1e-9)
+    np.testing.assert_allclose(states[-1].kinematics.position[0], [2.0 + 0.4, 2.0 + 0.2], atol=1e-9)
+    assert float(jnp.max(jnp.abs(states[-1].omega))) < 1e-9  # nothing to correct: no vorticity is made
+
+
+def test_heavy_disk_catches_up_with_the_stream():
+    grid = jv.Grid((64, 64), (0, 0), (4, 4), "periodic")
+    config = jv.Config(grid)
+    params = jv.make_params(0.05, 0.02, (1.0, 0.0), bodies=[_free((2.0, 2.0), density=1.5)])
+    states = _run(config, np.zeros(grid.shape), params, 300)
+    v = np.array([float(s.kinematics.velocity[0, 0]) for s in states[1:]])
+    assert v[0] == pytest.approx(2 / 3)  # released at rest, it gets (rho_f/rho_s) of the stream at once
+    assert np.all(np.diff(v) > -1e-6)  # then approaches it monotonically, crossing the periodic edge twice
+    assert 1 - v[-1] < 0.5 * (1 - v[20])
+    assert bool(jnp.all(jnp.isfinite(states[-1].omega)))
+
+
+def test_neutral_disk_co_rotates_in_solid_body_rotation():
+    grid = jv.Grid((96, 96), (-3, -3), (3, 3), "unbounded")
+    x, y = grid.mesh()
+    r = np.hypot(x, y)
+    omega0 = 1.0  # the patch turns at omega0 / 2
+    omega = omega0 * 0.5 * (1 - np.tanh((r - 2.0) / 0.15))
+    config = jv.Config(grid)
+    params = jv.make_params(1e-3, 0.02, bodies=[_free((0.0, 0.0), radius=0.6)])
+    states = _run(config, omega, params, 20)
+    w = np.array([float(s.kinematics.angular_velocity[0]) for s in states[1:]])
+    np.testing.assert_allclose(w, 0.5 * omega0, rtol=1e-3)
+    assert float(jnp.max(jnp.abs(states[-1].kinematics.position[0]))) < 1e-6
+
+
+def _released_acceleration(density, n):
+    grid = jv.Grid((n, n), (-3, -3), (3, 3), "unbounded")
+    config = jv.Config(grid)
+    g, dt, steps = 1.0, 2e-3, 10
+    params = jv.make_params(1e-3, dt, bodies=[_free((0.0, 0.0), radius=0.5, density=density)], gravity=(0.0, -g))
+    states = _run(config, np.zeros(grid.shape), params, steps)
+    v = np.array([-float(s.kinematics.velocity[0, 1]) for s in states[1:]])
+    # the first step has no added mass yet (the fluid reacts at the next one); that error decays as ((1 - 1/rho)/2)^n
+    return (v[-1] - v[4]) / ((steps - 5) * dt)
+
+
+@pytest.mark.parametrize("density", [1.01, 1.5, 3.0])
+def test_released_disk_accelerates_with_its_added_mass(density):
+    """A disc released from rest: dV/dt = (rho_s - rho_f) g / (rho_s + rho_f) (added-mass coefficient 1).
+
+    Also for a density ratio close to 1. The deficit is first order in h: the
+    fluid in the edge cells of the body lags it, 8-12 % at R/h = 8 and 4-6 %
+    at R/h = 16 (README; not the remeshing: the kernel does not change it).
+    """
+    expected = (density - 1) / (density + 1)
+    coarse, fine = (abs(_released_acceleration(density, n) / expected - 1) for n in (96, 192))
+    assert coarse < 0.15
+    assert fine < 0.08
+    assert fine < 0.6 * coarse
+
+
+def _momentum_errors(dt, t_end=1.0, n=96):
+    """Max over the run of the momentum error relative to sum_i rho_i |S_i| |V_i(0)|, two free discs, periodic box.
+
+    Returns ``(one_fluid, rigid)`` for two bookings of the same state, with
+    the body indicators H_i = H_eps(phi_i) (the centred Heaviside, whose
+    integral is the body's area |S_i| to O(eps^2)):
+
+    - one fluid: P = int u + sum (rho_i - 1)|S_i| V_i. The scheme's own view:
+      the body is a region of the one fluid (u is defined and evolved inside
+      it) carrying the extra mass (rho_i - 1)|S_i| at V_i.
+    - rigid: P = int (1 - sum H_i) u + sum rho_i |S_i| V_i, the body booked as
+      exactly rigid. It differs from the first by sum int H_i (V_i - u): the
+      impulse in transit inside the body (of order F dt, handed to V at the next
+      projection) plus the sheared fluid in the outer half of H's band.
+
+    The discs start with the flow's rigid projection (no impulsive start).
+    """
+    from conftest import smooth_periodic_field
+
+    grid = jv.Grid((n, n), (0, 0), (6, 6), "periodic")
+    config = jv.Config(grid, mean_flow="momentum")
+    omega = jnp.asarray(smooth_periodic_field(grid, np.random.default_rng(3), kmax=2))
+    velocity = jv.make_velocity_solver(grid)
+    x = jnp.asarray(np.stack(grid.mesh(), axis=-1))
+    eps = config.smoothing * grid.h
+    u = velocity(omega)
+    bodies = []
+    for X, R, rho in [((2.0, 3.0), 0.5, 2.0), ((4.2, 2.5), 0.4, 0.8)]:
+        r = jv.bodies.displacement(x, jnp.asarray(X), grid.length)
+        chi = jv.levelset.heaviside(R - jnp.linalg.norm(r, axis=-1) - eps, eps)
+        V, W = project(u, chi, r, grid.cell_volume)
+        bodies.append(Body(shapes.Circle(R), Free(jnp.asarray(X), velocity=V, angular_velocity=W, density=rho)))
+    params = jv.make_params(0.01, dt, bodies=bodies)
+    state = jv.enforce_bodies(config, jv.init_state(config, omega, bodies=params.bodies), params)
+    step = jax.jit(jv.make_step(config))
+
+    def momentum(s):
+        u = np.asarray(velocity(s.omega)) + np.asarray(params.u_inf + s.drift)[:, None, None]
+        fluid = u.sum(axis=(1, 2)) * grid.cell_volume
+        one_fluid, rigid, scale = fluid.copy(), fluid.copy(), 0.0
+        for i, b in enumerate(params.bodies):
+            phi = jv.bodies.level_set(jv.bodies.at(b, s.kinematics, i, s.t), x, s.t, grid.length)
+            chi = np.asarray(jv.levelset.heaviside(phi, eps))
+            area = chi.sum() * grid.cell_volume
+            V = np.asarray(s.kinematics.velocity[i])
+            rho = b.motion.density
+            one_fluid += (rho - 1) * area * V
+            rigid += rho * area * V - (chi * u).sum(axis=(1, 2)) * grid.cell_volume
+            scale += float(rho * area * np.linalg.norm(V))
+        return one_fluid, rigid, scale
+
+    p1, p2, scale = momentum(state)
+    v0 = np.asarray(state.kinematics.velocity)
+    e1, e2 = [], []
+    for _ in range(int(round(t_end / dt))):
+        state = step(state, params)
+        q1, q2, _ = momentum(state)
+        e1.append(np.linalg.norm(q1 - p1) / scale)
+        e2.append(np.linalg.norm(q2 - p2) / scale)
+    assert np.abs(np.asarray(state.kinematics.velocity) - v0).max() > 0.1  # momentum did move between bodies and fluid
+    return max(e1), max(e2)
+
+
+def test_momentum_is_conserved_in_a_periodic_box():
+    """Gravity off, mean_flow='momentum': fluid plus bodies conserve momentum (see _momentum_errors).
+
+    Booked as one fluid with the bodies' extra mass it is conserved to 2e-5
+    (this fails if the drift used another area than the body's mass, e.g. the
+    projection weight's node count, which gave 1e-3). Booked with exactly
+    rigid bodies it is conserved only to 5e-3 at dt = 0.01, not the issue's
+    1e-3: the impulse in transit inside the bodies is first order in dt and
+    the outer half of H's band first order in h (README).
+    """
+    one_fluid, rigid = _momentum_errors(0.01)
+    assert one_fluid < 1e-4
+    assert rigid < 1e-2
+
+
+def test_gradient_of_settling_distance_wrt_density():
+    grid = jv.Grid((48, 48), (-3, -3), (3, 3), "unbounded")
+    config = jv.Config(grid)
+    n = 8
+
+    def distance(rho):
+        params = jv.make_params(0.05, 0.01, bodies=[_free((0.0, 0.0), radius=0.6, density=rho)], gravity=(0.0, -1.0))
+        state = jv.init_state(config, jnp.zeros(grid.shape), bodies=params.bodies)
+        state, _ = jv.make_simulate(config, n)(state, params)
+        return -state.kinematics.position[0, 1]
+
+    f = jax.jit(distance)
+    rho = 1.5
+    g = float(jax.grad(distance)(rho))
+    e = 1e-5
+    fd = (float(f(rho + e)) - float(f(rho - e))) / (2 * e)
+    assert g > 0
+    assert g == pytest.approx(fd, rel=1e-5)
+
+
+def test_free_body_errors():
+    grid = jv.Grid((64, 64), (0, 0), (4, 4), "unbounded")
+    config = jv.Config(grid)
+    with pytest.raises(ValueError, match="density"):
+        jv.make_params(0.01, 0.01, bodies=[_free((2.0, 2.0), density=0.0)])
+    with pytest.raises(ValueError, match="overlap"):
+        jv.init_state(config, np.zeros(grid.shape), bodies=[_free((2.0, 2.0)), _free((2.6, 2.0))])
+    with pytest.raises(ValueError, match="free body reaches the edge"):
+        jv.init_state(config, np.zeros(grid.shape), bodies=[_free((0.6, 2.0))])
+    with pytest.raises(ValueError, match="grid points across"):
+        jv.init_state(config, np.zeros(grid.shape), bodies=[_free((2.0, 2.0), radius=0.15)])
+    with pytest.raises(ValueError, match="centroid"):
+        off = Body(shapes.Transformed(shapes.Circle(0.5), offset=(0.2, 0.0)), Free(jnp.array([2.0, 2.0])))
+        jv.init_state(config, np.zeros(grid.shape), bodies=[off])
+    with pytest.raises(ValueError, match="collision_range"):
+        jv.Config(grid, collision_range=0.5)
+    with pytest.raises(ValueError, match="mean_flow"):
+        jv.Config(grid, mean_flow="momentum")
+    two = jv.Config(grid, penalization_iterations=2)
+    params = jv.make_params(0.01, 0.01, bodies=[_free((2.0, 2.0))])
+    state = jv.init_state(two, np.zeros(grid.shape), bodies=params.bodies)
+    with pytest.raises(ValueError, match="penalization_iterations"):
+        jv.make_step(two)(state, params)
+
+
+def test_walls_and_mixed_bodies_run_together():
+    """A fixed container, a prescribed body and a free one in one simulation."""
+    grid = jv.Grid((96, 96), (-0.5, -0.5), (4.5, 4.5), "unbounded")
+    config = jv.Config(grid)
+    box = shapes.Difference(shapes.Box((2.0, 2.0)), shapes.Box((1.5, 1.5)))
+    bodies = [Body(box, Fixed(jnp.array([2.0, 2.0]))),
+              Body(shapes.Circle(0.35), jv.Rotating(jnp.array([1.0, 1.0]), 2.0)),
+              _free((2.5, 2.5), radius=0.35, density=1.2)]
+    params = jv.make_params(0.02, 0.01, bodies=bodies, gravity=(0.0, -1.0))
+    states = _run(config, np.zeros(grid.shape), params, 10)
+    s = states[-1]
+    assert bool(jnp.all(jnp.isfinite(s.omega)))
+    assert float(s.kinematics.velocity[2, 1]) < 0  # the free disc falls
+    np.testing.assert_allclose(s.kinematics.position[:2], [[2.0, 2.0], [1.0, 1.0]])
+    assert float(s.kinematics.angle[1]) == pytest.approx(0.2, rel=1e-6)
+
+
+def _head_on(x_left, n_steps=60, n=96):
+    """Two equal free discs thrown at each other in a periodic box (fluid moving with them at first)."""
+    grid = jv.Grid((n, n // 2), (0, 0), (6, 3), "periodic")
+    config = jv.Config(grid)
+    bodies = [_free((x_left, 1.5), radius=0.4, density=2.0, velocity=jnp.array([1.0, 0.0])),
+              _free((4.5, 1.5), radius=0.4, density=2.0, velocity=jnp.array([-1.0, 0.0]))]
+    params = jv.make_params(0.01, 0.01, bodies=bodies)
+    state = jv.enforce_bodies(config, jv.init_state(config, jnp.zeros(grid.shape), bodies=params.bodies), params)
+    state, traj = jv.make_simulate(config, n_steps)(state, params)
+    return traj.history, grid
+
+
+def test_free_discs_collide_without_overlap_and_rebound():
+    hist = jax.jit(lambda x: _head_on(x, n_steps=80)[0])(3.0)
+    grid = jv.Grid((96, 48), (0, 0), (6, 3), "periodic")
+    X = np.asarray(hist["position"])
+    V = np.asarray(hist["velocity"])
+    gap = np.linalg.norm(X[:, 0] - X[:, 1], axis=-1) - 0.8
+    assert gap.min() >= 0  # never overlap
+    assert gap.min() < 4 * jv.Config(grid).collision_range * grid.h  # they did come into range
+    assert V[-1, 0, 0] < 0 < V[-1, 1, 0]  # and bounced back
+    np.testing.assert_allclose(V[-1, 0], -V[-1, 1], atol=1e-5)  # symmetrically
+
+
+def test_disc_rests_on_the_floor_of_a_container():
+    p = {"t_end": 0.12, "resolution": 16}
+    from jvortex.app.cases import settling_disk
+
+    params = settling_disk.CASE.params(dict(p, y0=0.4))
+    s = settling_disk.setup(params)
+    state, traj = jv.simulate(s.config, s.state, s.params, s.n_steps, s.save_every, save_fields=False)
+    y = np.asarray(traj.history["position"])[:, 1, 1]
+    assert np.all(y - 0.125 > 0)  # the disc's bottom stays above the floor
+    assert y[-1] < 0.4 - 0.1  # after falling onto it
+
+
+def test_gradient_through_a_collision():
+    """d(final position of disc 0)/d(its initial position) across a rebound, against central differences.
+
+    The map is smooth but steep (the projection weight turns from 0 to 1 within
+    a few thousandths of h at the body's edge), so the differences need a small
+    step: at 1e-6 they agree with the gradient to 4e-7 (1e-4: 4e-3; 1e-3: 30 %).
+    """
+    def final_x(x0):
+        hist, _ = _head_on(x0, n_steps=40, n=64)
+        return hist["position"][-1, 0, 0]
+
+    f = jax.jit(final_x)
+    x0 = 3.3
+    assert float(f(x0)) < x0 + 0.15  # it came back: the collision is inside the window
+    g = float(jax.grad(final_x)(x0))
+    e = 1e-6
+    fd = (float(f(x0 + e)) - float(f(x0 - e))) / (2 * e)
+    assert np.isfinite(g)
+    assert g == pytest.approx(fd, rel=1e-5)
+
+
+def test_light_disc_rises_and_stays_finite():
+    """rho_s / rho_f = 0.5: the recursion stays stable (error factor (1 - 1/rho)/2 = -1/2) and the disc rises."""
+    grid = jv.Grid((96, 96), (-3, -3), (3, 3), "unbounded")
+    params = jv.make_params(1e-2, 2e-3, bodies=[_free((0.0, -1.0), radius=0.5, density=0.5)], gravity=(0.0, -1.0))
+    states = _run(jv.Config(grid), np.zeros(grid.shape), params, 60)
+    v = np.array([float(s.kinematics.velocity[0, 1]) for s in states[1:]])
+    assert np.all(np.isfinite(v)) and np.all(v[5:] > 0)
+    a = (v[-1] - v[-11]) / (10 * 2e-3)
+    assert 0.2 < a < 1 / 3 * 1.05  # the added-mass value 1/3 g, less the growing drag

@@ -88,8 +88,13 @@ def chunking(setup, max_steps: int | None = None) -> tuple[int, int]:
     return every, n_steps // every
 
 
-@functools.lru_cache(maxsize=16)
 def _chunk_fn(config, every):
+    """One chunk: ``every`` steps and one snapshot, jitted (cached per configuration and precision)."""
+    return _chunk_fn_cached(config, every, bool(jax.config.jax_enable_x64))
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_fn_cached(config, every, x64):
     """One chunk: ``every`` steps and one snapshot, jitted; cached per (Config, every), so runs of one
     configuration in a process (a resume, a notebook, the tests) compile it once."""
     return jax.jit(make_simulate(config, every, every, save_fields=True))
@@ -117,8 +122,12 @@ def chunk_rows(config, state, traj, velocity_fn=None, u_inf=None) -> dict:
     return rows
 
 
-@functools.lru_cache(maxsize=16)
 def _velocity_fn(config):
+    return _velocity_fn_cached(config, bool(jax.config.jax_enable_x64))
+
+
+@functools.lru_cache(maxsize=16)
+def _velocity_fn_cached(config, x64):
     velocity = operators(config)[0]
 
     def f(omega, u_inf):  # omega: (k, ...) snapshots

@@ -423,9 +423,14 @@ def init_state(config: Config, omega, t: float = 0.0, bodies=()) -> State:
                  jnp.zeros(nd, omega.dtype))
 
 
-@functools.lru_cache(maxsize=64)
 def operators(config: Config):
-    """The grid operators of ``config``: ``(velocity, remesher, diffuse, gradient)``, cached per configuration."""
+    """The grid operators of ``config``: ``(velocity, remesher, diffuse, gradient)``, cached per configuration
+    and precision (``jax_enable_x64``), so that a float64 run never reuses constants rounded for float32."""
+    return _build_operators(config, bool(jax.config.jax_enable_x64))
+
+
+@functools.lru_cache(maxsize=64)
+def _build_operators(config: Config, x64: bool):
     grid = config.grid
     # the builders precompute constants (Green's functions, stencils): do that eagerly even when the first
     # call comes from inside a user's jit
@@ -754,7 +759,7 @@ def make_simulate(config: Config, n_steps: int, save_every: int | None = None, *
 
 
 @functools.lru_cache(maxsize=32)
-def _jitted_simulate(config, n_steps, save_every, save_fields, checkpoint, truncate=None):
+def _jitted_simulate(config, n_steps, save_every, save_fields, checkpoint, truncate=None, x64=False):
     return jax.jit(make_simulate(config, n_steps, save_every, save_fields=save_fields, checkpoint=checkpoint,
                                  truncate=truncate))
 
@@ -767,7 +772,7 @@ def simulate(config: Config, state: State, params: Params, n_steps: int, save_ev
     # resolved first: the cache key is the explicit (hashable) plan, and bad input gets make_simulate's errors
     plan = checkpoint_plan(n_steps, save_every, checkpoint, truncate)
     return _jitted_simulate(config, n_steps, save_every, bool(save_fields), plan,
-                            None if truncate is None else int(truncate))(state, params)
+                            None if truncate is None else int(truncate), bool(jax.config.jax_enable_x64))(state, params)
 
 
 def dt_limits(config: Config, omega, nu, u_inf=None, cfl: float = 0.5) -> dict:

@@ -19,21 +19,34 @@ level (``jvortex.shapes``, ``jvortex.levelset``, ``jvortex.collisions``, ``jvort
 
 import sys as _sys
 
-from jvortex.bodies import collisions, coupling, levelset, shapes
-from jvortex.workflows import ensemble, gradcheck, optimize, rollout
 from jvortex.app import interop, io
-from jvortex.bodies.motions import Body, ConstantVelocity, Fixed, Free, ImpulsiveStart, Kinematics, Oscillating, Rotating, Sliding
+from jvortex.bodies import collisions, coupling, levelset, shapes
+from jvortex.bodies.motions import (
+    Body,
+    ConstantVelocity,
+    Fixed,
+    Free,
+    ImpulsiveStart,
+    Kinematics,
+    Oscillating,
+    Rotating,
+    Sliding,
+)
+from jvortex.bodies.penalization import make_penalization
+from jvortex.bodies.pose import Pose
 from jvortex.core.diagnostics import DIAGNOSTICS, force_coefficients, impulse_force, make_diagnostics, strouhal
 from jvortex.core.grid import Grid
 from jvortex.core.kernels import KERNELS, Kernel, get_kernel
 from jvortex.core.operators import make_curl, make_diffusion, make_gradient
-from jvortex.bodies.penalization import make_penalization
 from jvortex.core.poisson import make_velocity_solver
 from jvortex.core.remesh import Remesher, make_remesher
-from jvortex.solver.step import (
+from jvortex.core.transport import SCHEMES
+from jvortex.solver import (
     Checkpointing,
     Config,
     Params,
+    SimulationError,
+    Stages,
     State,
     Trajectory,
     check_bodies,
@@ -44,10 +57,11 @@ from jvortex.solver.step import (
     make_params,
     make_simulate,
     make_step,
+    raise_if_failed,
     simulate,
     stable_dt,
 )
-from jvortex.core.transport import SCHEMES
+from jvortex.workflows import ensemble, gradcheck, optimize, rollout
 
 __version__ = "0.2.0.dev0"
 
@@ -65,10 +79,13 @@ __all__ = [
     "Kernel",
     "Oscillating",
     "Params",
+    "Pose",
     "Remesher",
     "Rotating",
     "Sliding",
     "SCHEMES",
+    "SimulationError",
+    "Stages",
     "State",
     "Trajectory",
     "check_bodies",
@@ -97,6 +114,7 @@ __all__ = [
     "checkpoint_plan",
     "make_step",
     "make_velocity_solver",
+    "raise_if_failed",
     "shapes",
     "simulate",
     "stable_dt",

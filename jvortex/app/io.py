@@ -12,7 +12,7 @@ and ``results.xmf`` beside it. Layout (format version :data:`LAYOUT_VERSION`)::
     /diagnostics/<k>  (n_saves, ...)  jvortex.core.diagnostics at each snapshot (energy, enstrophy, CFL, ...)
     /series/t         (n_steps,)      time after every step
     /series/impulse   (n_steps, d)    the vortical impulse (with what outflow damping removed)
-    /bodies/<i>/<k>   (n_steps, ...)  body i after every step: position, angle, velocity,
+    /bodies/<i>/<k>   (n_steps, ...)  body i after every step: position, orientation, velocity,
                                       angular_velocity, force, torque (force and torque at t - dt)
     /state/<leaf>     (n_chunks, ...) the solver state at the end of each chunk, all but omega
                                       (which is /omega's last row): what ``--resume`` restarts from
@@ -49,10 +49,10 @@ import numpy as np
 __all__ = ["LAYOUT_VERSION", "RunWriter", "load", "open_run", "repair", "read_state", "write_xdmf", "is_clean",
            "writer_alive"]
 
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 
 #: the per-body series and where they go: ``/bodies/<i>/<name>``
-BODY_SERIES = ("position", "angle", "velocity", "angular_velocity", "force", "torque")
+BODY_SERIES = ("position", "orientation", "velocity", "angular_velocity", "force", "torque")
 
 
 def _field_names(ndim: int, name: str, components: int | None) -> list[str]:

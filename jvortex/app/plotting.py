@@ -59,7 +59,7 @@ def body_outlines(ax, grid, bodies, t, color="k"):
 
     from jvortex.bodies.motions import level_set
 
-    from jvortex.bodies.penalization import grid_period
+    from jvortex.bodies.fields import grid_period
 
     x = jnp.asarray(np.stack(grid.mesh(), axis=-1))
     X, Y = grid.mesh()
@@ -104,7 +104,7 @@ def bodies_now(params, state):
     """The bodies of ``params`` at the state's time: free bodies at their current poses."""
     from jvortex.bodies.motions import at
 
-    return tuple(at(b, state.kinematics, i, state.t) for i, b in enumerate(params.bodies))
+    return tuple(at(b, state.poses, i, state.t) for i, b in enumerate(params.bodies))
 
 
 def plot_trajectories(grid, omega, series, bodies, path, title=None, free=None, vmax=None, t=None):
@@ -147,7 +147,7 @@ def _run_context(path, snapshots=None):
 
 def _bodies_at(setup, data, index):
     """The bodies at snapshot ``index``: free bodies at their recorded pose of that step."""
-    from jvortex.bodies.motions import Kinematics, at
+    from jvortex.bodies.motions import Pose, at
 
     bodies = tuple(setup.params.bodies)
     if not bodies:
@@ -155,7 +155,7 @@ def _bodies_at(setup, data, index):
     t = float(data["t"][index])
     row = int(data["step"][index]) - int(setup.state.step) - 1
     s = data["series"]
-    kin = Kinematics(*(np.asarray(s[k][row]) for k in ("position", "angle", "velocity", "angular_velocity")))
+    kin = Pose(*(np.asarray(s[k][row]) for k in ("position", "orientation", "velocity", "angular_velocity")))
     return tuple(at(b, kin, i, t) for i, b in enumerate(bodies))
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from jvortex.core.diagnostics import make_diagnostics
 from jvortex.app.io import BODY_SERIES, state_leaf_name
-from jvortex.solver.step import operators, make_simulate, make_step
+from jvortex.solver import make_simulate, make_step, operators
 
 __all__ = ["SimulationError", "run_setup", "output_spec", "chunk_rows", "chunking"]
 
@@ -38,7 +38,7 @@ def _first_bad_step(config, state, params, n, max_lcfl):
     Returns ``(step, t, lagrangian_cfl_after, finite, overflow)`` or ``None``.
     """
     step = jax.jit(make_step(config))
-    diag = jax.jit(make_diagnostics(config.grid, operators(config)[0]))
+    diag = jax.jit(make_diagnostics(config.grid, operators(config).velocity))
     prev = state
     for _ in range(n):
         new = step(prev, params)
@@ -128,7 +128,7 @@ def _velocity_fn(config):
 
 @functools.lru_cache(maxsize=16)
 def _velocity_fn_cached(config, x64):
-    velocity = operators(config)[0]
+    velocity = operators(config).velocity
 
     def f(omega, u_inf):  # omega: (k, ...) snapshots
         u = jax.vmap(velocity)(omega)

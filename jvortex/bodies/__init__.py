@@ -21,10 +21,11 @@ from jvortex.bodies.motions import (
     Free,
     ImpulsiveStart,
     Kinematics,
+    Pose,
     Oscillating,
     Rotating,
     Sliding,
 )
 
-__all__ = ["Body", "ConstantVelocity", "Fixed", "Free", "ImpulsiveStart", "Kinematics", "Oscillating", "Rotating",
+__all__ = ["Body", "ConstantVelocity", "Fixed", "Free", "ImpulsiveStart", "Kinematics", "Oscillating", "Pose", "Rotating",
            "Sliding"]

@@ -652,7 +652,7 @@ def level_set_collisions(phis, free, kin, kappa, x, vol, h, period, eps, coeffic
     Args:
       phis: the level sets of all bodies on the grid, each ``(*shape)``.
       free: which bodies are free (a tuple of bools).
-      kin: the :class:`~jvortex.bodies.motions.Kinematics` at the step's start.
+      kin: the stacked :class:`~jvortex.bodies.pose.Pose` at the step's start (positions and velocities).
       kappa: the stiffness state ``(n, n)``.
       x: node coordinates ``(*shape, d)``; ``vol`` the cell volume; ``h`` the spacing;
       ``period`` the periodic box lengths (:func:`jvortex.bodies.motions.displacement`).
@@ -696,7 +696,7 @@ def level_set_collisions(phis, free, kin, kappa, x, vol, h, period, eps, coeffic
             ndir = jnp.stack([jnp.sum(weight * nk) for nk in nrm])
             ndir = ndir / jnp.maximum(jnp.linalg.norm(ndir), jnp.finfo(dtype).tiny ** 0.5)
             rel = kin.velocity[i] - (kin.velocity[j] if free[j] else 0.0 * kin.velocity[i])
-            v = jnp.maximum(-jnp.dot(rel, ndir), 0.0)
+            v = jnp.maximum(-jnp.sum(rel * ndir), 0.0)  # a sum, not a dot: full precision on any device
             # a smooth gap: the soft minimum of d_j over the skin, -eps log <exp(-d_j/eps)>_skin (smooth in the
             # poses, so gradients through a collision are those of a smooth map; it exceeds the true gap by about
             # eps log(skin / contact patch), some 2 eps); the stiffness follows the approach speed beyond a soft gap

@@ -32,7 +32,8 @@ Motions (all pytrees; every field is a differentiable leaf):
   ``State.kinematics`` (:class:`Kinematics`), and during a step the body moves
   at constant velocity from the pose of the step's start (:func:`at`).
 
-Rotation is 2-D only for now; in 3-D the angle is ignored (bodies translate).
+Rotation is 2-D only for now; in 3-D the angle is ignored (bodies translate). Poses, level sets
+and rigid velocities come from :class:`~jvortex.bodies.pose.Pose` in both dimensions.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from jvortex.bodies.pose import Pose, displacement
+
 __all__ = [
     "Body",
     "Fixed",
@@ -52,9 +55,13 @@ __all__ = [
     "Rotating",
     "Sliding",
     "Free",
+    "Pose",
     "Kinematics",
     "is_free",
-    "kinematics",
+    "body_pose",
+    "poses",
+    "current_pose",
+    "body_acceleration",
     "at",
     "pose",
     "velocity",
@@ -63,6 +70,9 @@ __all__ = [
     "rigid_velocity",
     "displacement",
 ]
+
+#: The name earlier versions gave the stacked poses of a state (now :class:`~jvortex.bodies.pose.Pose`).
+Kinematics = Pose
 
 
 def _pytree(cls):
@@ -208,48 +218,6 @@ def is_free(body) -> bool:
 
 @_pytree
 @dataclasses.dataclass(frozen=True)
-class Kinematics:
-    """The poses and velocities of all bodies at one time (leading axis: body).
-
-    ``position`` and ``velocity`` are ``(n, d)``; ``angle`` and
-    ``angular_velocity`` are ``(n,)`` (2-D; zero in 3-D).
-    """
-
-    position: Any
-    angle: Any
-    velocity: Any
-    angular_velocity: Any
-
-
-def kinematics(bodies, t, dtype=None) -> Kinematics:
-    """The :class:`Kinematics` of ``bodies`` at time ``t`` (free bodies: their own fields at ``t0``)."""
-    dtype = dtype or jnp.result_type(float)
-    X, th, V, W = [], [], [], []
-    for b in bodies:
-        if is_free(b):
-            m = b.motion
-            x, a = _vec(m.position), _scalar(m.angle)
-            v, w = (0 * x if m.velocity is None else _vec(m.velocity)), _scalar(m.angular_velocity)
-        else:
-            (x, a), (v, w) = pose(b, t), velocity(b, t)
-        X.append(jnp.asarray(x, dtype)), th.append(jnp.asarray(a, dtype))
-        V.append(jnp.asarray(v, dtype)), W.append(jnp.asarray(w, dtype))
-    if not bodies:
-        return Kinematics(jnp.zeros((0, 0), dtype), jnp.zeros(0, dtype), jnp.zeros((0, 0), dtype), jnp.zeros(0, dtype))
-    return Kinematics(jnp.stack(X), jnp.stack(th), jnp.stack(V), jnp.stack(W))
-
-
-def at(body: Body, kin: Kinematics, i: int, t) -> Body:
-    """Body ``i`` of a state: a free body moved to the pose and velocity ``kin[i]`` at time ``t``; others unchanged."""
-    if not is_free(body):
-        return body
-    m = dataclasses.replace(body.motion, position=kin.position[i], angle=kin.angle[i], velocity=kin.velocity[i],
-                            angular_velocity=kin.angular_velocity[i], t0=t)
-    return Body(body.shape, m)
-
-
-@_pytree
-@dataclasses.dataclass(frozen=True)
 class Body:
     """A rigid body: a shape in its own frame and a prescribed motion."""
 
@@ -281,44 +249,88 @@ def acceleration(body: Body, t):
     return a, alpha
 
 
-def _rotation(theta, d):
-    if d != 2:
-        return jnp.eye(d, dtype=jnp.result_type(theta))
-    c, s = jnp.cos(theta), jnp.sin(theta)
-    return jnp.stack([jnp.stack([c, -s]), jnp.stack([s, c])])
+def body_pose(body: Body, t, ndim: int | None = None) -> Pose:
+    r"""The :class:`~jvortex.bodies.pose.Pose` of a prescribed body at time ``t``: its motion's position and
+    orientation, and their exact time derivatives (:func:`velocity`).
+
+    In 3-D the motions translate only (their ``angle`` is ignored: the orientation is the identity
+    quaternion and the angular velocity zero); rotating motions in 3-D come with the 3-D bodies.
+    """
+    X, theta = pose(body, t)
+    V, W = velocity(body, t)
+    X, V = jnp.asarray(X), jnp.asarray(V)
+    d = X.shape[-1] if ndim is None else ndim
+    if d == 2:
+        return Pose(X, jnp.asarray(theta, X.dtype), V.astype(X.dtype), jnp.asarray(W, X.dtype))
+    return dataclasses.replace(Pose.at_rest(X, 3), velocity=V.astype(X.dtype))
 
 
-def displacement(x, X, period=None):
-    r""":math:`x - X` at points ``x`` ``(..., d)``; along axes with a ``period`` :math:`L`, the nearest image
-    :math:`r - L\,\mathrm{round}(r/L)` (so a body crossing a periodic edge reappears on the other side)."""
-    r = x - jnp.asarray(X).astype(x.dtype)
-    if period is None:
-        return r
-    cols = [r[..., k] if p is None else r[..., k] - p * jnp.round(r[..., k] / p) for k, p in enumerate(period)]
-    return jnp.stack(cols, axis=-1)
+def poses(bodies, t, dtype=None, ndim: int | None = None) -> Pose:
+    """The stacked :class:`~jvortex.bodies.pose.Pose` of ``bodies`` at time ``t`` (leading axis: body).
+
+    Free bodies give their initial conditions (the fields of :class:`Free`, at its ``t0``); the solver
+    carries their poses in ``State.poses`` from then on.
+    """
+    dtype = dtype or jnp.result_type(float)
+    if not bodies:
+        return Pose.empty(2 if ndim is None else ndim, dtype)
+    out = []
+    for b in bodies:
+        if is_free(b):
+            m = b.motion
+            x = jnp.asarray(m.position, dtype)
+            v = 0 * x if m.velocity is None else jnp.asarray(m.velocity, dtype)
+            if x.shape[-1] == 2:
+                p = Pose(x, jnp.asarray(m.angle, dtype), v, jnp.asarray(m.angular_velocity, dtype))
+            else:
+                p = dataclasses.replace(Pose.at_rest(x, 3), velocity=v)
+        else:
+            p = body_pose(b, t, ndim)
+        out.append(jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), p))
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *out)
+
+
+def current_pose(body: Body, state_poses: Pose, i: int, t) -> Pose:
+    """Body ``i``'s pose at time ``t``: a free body's from the state (``state_poses[i]``), a prescribed
+    body's from its motion (:func:`body_pose`)."""
+    if is_free(body):
+        return state_poses[i]
+    return jax.tree_util.tree_map(lambda a, ref: jnp.asarray(a).astype(ref.dtype), body_pose(body, t), state_poses[i])
+
+
+def at(body: Body, state_poses: Pose, i: int, t) -> Body:
+    """Body ``i`` of a state as a :class:`Body`: a 2-D free body moved to the pose ``state_poses[i]`` at time ``t``
+    (its :class:`Free` motion then continues at constant velocity); others unchanged."""
+    if not is_free(body):
+        return body
+    p = state_poses[i]
+    if p.ndim != 2:
+        raise ValueError("at: a 3-D free body's orientation is a quaternion; use current_pose instead")
+    m = dataclasses.replace(body.motion, position=p.position, angle=p.orientation, velocity=p.velocity,
+                            angular_velocity=p.angular_velocity, t0=t)
+    return Body(body.shape, m)
+
+
+def body_acceleration(body: Body, t, ndim: int):
+    r"""``(dV/dt, dOmega/dt)`` of a body at ``t``: exact for prescribed motions (:func:`acceleration`),
+    zero for a free body (it moves at constant velocity within a step)."""
+    if is_free(body):
+        return jnp.zeros(ndim), (jnp.zeros(()) if ndim == 2 else jnp.zeros(3))
+    a, alpha = acceleration(body, t)
+    if ndim == 3:
+        alpha = jnp.zeros(3)
+    return a, alpha
 
 
 def level_set(body: Body, x, t, period=None):
-    r""":math:`\phi(x, t) = \phi_0(R^T(x - X))` at points ``x`` of shape ``(..., d)``.
+    r""":math:`\phi(x, t) = \phi_0(R^T(x - X))` at points ``x`` of shape ``(..., d)`` (:meth:`Pose.level_set`).
 
     ``period``: per axis, the box length of a periodic axis or ``None``
-    (:func:`displacement`).
+    (:func:`~jvortex.bodies.pose.displacement`).
     """
-    X, theta = pose(body, t)
-    d = x.shape[-1]
-    R = _rotation(theta, d).astype(x.dtype)
-    y = displacement(x, X, period) @ R  # rows: R^T (x - X)
-    return body.shape(y)
+    return body_pose(body, t, x.shape[-1]).level_set(body.shape, x, period)
 
 
 def rigid_velocity(body: Body, x, t, period=None):
-    r"""The body's velocity field :math:`V + \Omega\hat z\times(x - X)`, shape ``(d, ...)`` for ``x`` of shape ``(..., d)``."""
-    X, _ = pose(body, t)
-    V, w = velocity(body, t)
-    d = x.shape[-1]
-    V = V.astype(x.dtype)
-    if d == 2:
-        r = displacement(x, X, period)
-        w = jnp.asarray(w, x.dtype)
-        return jnp.stack([V[0] - w * r[..., 1], V[1] + w * r[..., 0]])
-    return jnp.broadcast_to(V.reshape((d,) + (1,) * (x.ndim - 1)), (d,) + x.shape[:-1])
+    r"""The body's velocity field :math:`V + \Omega\times(x - X)`, shape ``(d, ...)`` for ``x`` of shape ``(..., d)``."""
+    return body_pose(body, t, x.shape[-1]).rigid_velocity(x, period)

@@ -27,7 +27,7 @@ import numpy as np
 
 from jvortex.core.grid import Grid
 
-__all__ = ["damping_mask"]
+__all__ = ["damping_mask", "damping_factor", "check_width"]
 
 
 def damping_mask(grid: Grid, width: int) -> np.ndarray | None:
@@ -40,23 +40,58 @@ def damping_mask(grid: Grid, width: int) -> np.ndarray | None:
     Raises:
       ValueError: for a negative width or one that leaves no interior.
     """
-    width = int(width)
-    if width < 0:
-        raise ValueError(f"damping_width={width!r}: must be >= 0 cells")
+    width = check_width(grid, width)
     if width == 0:
         return None
-    if grid.all_periodic:
-        raise ValueError(f"damping_width={width!r}: outflow damping needs an unbounded axis; this grid is periodic")
     s = np.zeros(grid.shape)
     for a, (n, periodic) in enumerate(zip(grid.shape, grid.periodic)):
         if periodic:
             continue
-        if 2 * width >= n:
-            raise ValueError(f"damping_width={width!r}: the bands would cover the whole axis {a} ({n} nodes)")
         i = np.arange(n)
         dist = np.minimum(i, n - 1 - i).astype(float)
         sa = np.clip((width - dist) / width, 0.0, 1.0)
         shape = [1] * grid.ndim
         shape[a] = n
         s = np.maximum(s, sa.reshape(shape))
+    return 1.0 - s**2
+
+
+def check_width(grid: Grid, width: int) -> int:
+    """``width`` as an int after the checks of :func:`damping_mask` (static: safe under tracing)."""
+    damping_mask_shape_check(grid, int(width))
+    return int(width)
+
+
+def damping_mask_shape_check(grid: Grid, width: int) -> None:
+    """Raise the errors of :func:`damping_mask` for ``width`` without building the mask."""
+    if width < 0:
+        raise ValueError(f"damping_width={width!r}: must be >= 0 cells")
+    if width == 0:
+        return
+    if grid.all_periodic:
+        raise ValueError(f"damping_width={width!r}: outflow damping needs an unbounded axis; this grid is periodic")
+    for a, (n, periodic) in enumerate(zip(grid.shape, grid.periodic)):
+        if not periodic and 2 * width >= n:
+            raise ValueError(f"damping_width={width!r}: the bands would cover the whole axis {a} ({n} nodes)")
+
+
+def damping_factor(grid: Grid, width: int, dtype):
+    r"""The factor :math:`1 - s^2` of :func:`damping_mask`, generated in the traced program (one 1-D iota per
+    unbounded axis, broadcast), so a jitted step holds no grid-sized constant. ``None`` for ``width == 0``."""
+    import jax
+    import jax.numpy as jnp
+
+    width = check_width(grid, width)
+    if width == 0:
+        return None
+    s = None
+    for a, (n, periodic) in enumerate(zip(grid.shape, grid.periodic)):
+        if periodic:
+            continue
+        shape = [1] * grid.ndim
+        shape[a] = n
+        i = jax.lax.broadcasted_iota(dtype, tuple(shape), a)
+        dist = jnp.minimum(i, n - 1 - i)
+        sa = jnp.clip((width - dist) / width, 0.0, 1.0)
+        s = sa if s is None else jnp.maximum(s, sa)
     return 1.0 - s**2

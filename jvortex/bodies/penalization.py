@@ -57,37 +57,30 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jvortex.bodies.motions import acceleration, displacement, level_set, pose, rigid_velocity, velocity
+from jvortex.bodies.fields import BodyFields, grid_period
 from jvortex.core.grid import Grid
-from jvortex.bodies.levelset import heaviside
 from jvortex.core.operators import make_curl
 
 __all__ = ["make_penalization", "penalized_velocity", "grid_period"]
 
 
-def grid_period(grid: Grid):
-    """Per axis, the box length of a periodic axis or ``None``: bodies see their nearest periodic image."""
-    if not any(grid.periodic):
-        return None
-    return tuple(float(L) if p else None for L, p in zip(grid.length, grid.periodic))
-
-
 def penalized_velocity(u, chis, ubars, lam_dt):
     r""":math:`u_\lambda = (u + \lambda\Delta t\sum_i\chi_i\bar u_i)/(1 + \lambda\Delta t\sum_i\chi_i)`.
 
-    ``chis`` are the masks ``(*shape)`` and ``ubars`` the rigid velocity
-    fields ``(d, *shape)`` of the bodies. Where one mask is 1,
+    ``chis`` are the masks ``(n, *shape)`` and ``ubars`` the rigid velocity
+    fields ``(n, d, *shape)`` of the bodies (stacked arrays or sequences). Where one mask is 1,
     :math:`|u_\lambda - \bar u| = |u - \bar u|/(1 + \lambda\Delta t)`.
     """
     den = 1 + lam_dt * sum(chis)
     return (u + lam_dt * sum(c * ub for c, ub in zip(chis, ubars))) / den
 
 
-def make_penalization(grid: Grid, smoothing: float = 1.5, shift: float = 1.0):
-    r"""Return ``penalize(u, bodies, t, lam, dt) -> (d_omega, forces, torques)``.
+def make_penalization(grid: Grid):
+    r"""Return ``penalize(u, fields, lam, dt, inertia=True) -> (d_omega, forces, torques)``.
 
     One implicit Brinkman update (Angot, Bruneau & Fabrie 1999; in vorticity form Coquerelle &
-    Cottet 2008) with the masks :math:`\chi_i = H_\varepsilon(\phi_i - s\varepsilon)` (``shift`` = s):
+    Cottet 2008) with the masks :math:`\chi_i` of the step's
+    :class:`~jvortex.bodies.fields.BodyFields` (``fields``):
     :math:`d\omega = \nabla\times(u_\lambda - u)` with :math:`u_\lambda` of
     :func:`penalized_velocity`, and each body's momentum-exchange force
     :math:`F_i = \int\lambda\chi_i(u_\lambda - \bar u_i)\,dx + \frac{d}{dt}\int\chi_i\bar u_i\,dx`
@@ -95,64 +88,49 @@ def make_penalization(grid: Grid, smoothing: float = 1.5, shift: float = 1.0):
 
     Args (of the closure):
       u: the flow velocity ``(d, *grid.shape)`` including :math:`U_\infty`.
-      bodies: a tuple of :class:`~jvortex.bodies.motions.Body`.
-      t: the time at which the bodies' poses are taken.
+      fields: the bodies' :class:`~jvortex.bodies.fields.BodyFields` at the step's poses.
       lam: the penalization parameter :math:`\lambda` (> 0).
       dt: the time step.
+      inertia: with ``False`` the terms :math:`|S_i|\dot{\bar V}_i` and :math:`J_i\dot\Omega_i`
+        are left out (repeated updates in one step add them once).
 
-    With ``inertia=False`` the terms :math:`|S_i|\dot{\bar V}_i` and
-    :math:`J_i\dot\Omega_i` are left out (repeated updates in one step add
-    them once). ``phis``: the bodies' level sets on the grid at ``t``, when
-    the caller has them already (the free-body update does). Returns the
-    vorticity correction :math:`\nabla\times(u_\lambda - u)`, the forces ``(n_bodies, d)`` and
-    torques (2-D: ``(n_bodies,)``) of the module docstring. ``smoothing`` is
-    :math:`\varepsilon/h`, the half-width of the smoothed Heaviside in grid spacings.
+    Returns the vorticity correction :math:`\nabla\times(u_\lambda - u)`, the forces ``(n_bodies, d)``
+    and torques (2-D: ``(n_bodies,)``; 3-D: ``(n_bodies, 3)``, zero for now) of the module docstring.
     """
     nd = grid.ndim
     curl = make_curl(grid)
-    eps = smoothing * grid.h
     vol = grid.cell_volume
-    mesh = grid.mesh()
-    period = grid_period(grid)
+    sum_grid = tuple(range(-nd, 0))
 
-    def penalize(u, bodies, t, lam, dt, inertia=True, phis=None):
+    def penalize(u, fields: BodyFields, lam, dt, inertia=True):
         dtype = u.dtype
-        x = jnp.stack([jnp.asarray(m, dtype) for m in mesh], axis=-1)
-        if phis is None:
-            phis = [level_set(b, x, t, period) for b in bodies]
-        chis = [heaviside(phi - shift * eps, eps).astype(dtype) for phi in phis]
-        ubars = [rigid_velocity(b, x, t, period).astype(dtype) for b in bodies]
+        chi, ubar = fields.chi.astype(dtype), fields.ubar.astype(dtype)
         ldt = (lam * dt).astype(dtype)
-        u_lam = penalized_velocity(u, chis, ubars, ldt)
-        den = 1 + ldt * sum(chis)
-        forces, torques = [], []
+        csum = jnp.sum(chi, axis=0)
+        cu = jnp.sum(chi[:, None] * ubar, axis=0)  # sum_j chi_j ubar_j, (d, *shape)
+        den = 1 + ldt * csum
+        u_lam = (u + ldt * cu) / den
+        # u_lam - ubar_i written without cancellation (where u_lam rounds to ubar_i the difference is not lost)
+        slip = ((u[None] - ubar) + ldt * (cu[None] - ubar * csum[None, None])) / den
+        f = (lam.astype(dtype) * chi)[:, None] * slip  # force density on each body, (n, d, *shape)
+        F = jnp.sum(f, axis=sum_grid) * vol
+        area = jnp.sum(chi, axis=sum_grid) * vol
+        r = jnp.moveaxis(fields.r.astype(dtype), -1, 1)  # (n, d, *shape)
+        m = jnp.sum(chi[:, None] * r, axis=sum_grid) * vol  # first moments about X_i, (n, d)
         on = 1.0 if inertia else 0.0
-        for b, c, ub in zip(bodies, chis, ubars):
-            # u_lam - ub written without cancellation (where u_lam rounds to ub, the difference is not lost)
-            slip = ((u - ub) + ldt * sum(cj * (uj - ub) for cj, uj in zip(chis, ubars))) / den
-            f = (lam.astype(dtype) * c) * slip  # force density on the body, (d, *shape)
-            X, _ = pose(b, t)
-            _, w = velocity(b, t)
-            a, alpha = acceleration(b, t)
-            a, alpha, w = a.astype(dtype), jnp.asarray(alpha, dtype), jnp.asarray(w, dtype)
-            area = jnp.sum(c) * vol
-            rx = displacement(x, X, period)
-            r = [rx[..., k] for k in range(nd)]
-            m = jnp.stack([jnp.sum(c * rk) for rk in r]) * vol  # first moment about X
-            F = jnp.sum(f, axis=tuple(range(1, nd + 1))) * vol
-            if nd == 2:
-                # d/dt of the interior momentum |S| V + Omega z x m, with dm/dt = Omega z x m
-                zxm = jnp.stack([-m[1], m[0]])
-                forces.append(F + on * (area * a + alpha * zxm - w**2 * m))
-                J = jnp.sum(c * (r[0] ** 2 + r[1] ** 2)) * vol
-                M = jnp.sum(r[0] * f[1] - r[1] * f[0]) * vol
-                torques.append(M + on * (J * alpha + m[0] * a[1] - m[1] * a[0]))
-            else:
-                forces.append(F + on * area * a)
-        d_omega = curl(u_lam - u)
-        n = len(bodies)
-        forces = jnp.stack(forces) if n else jnp.zeros((0, nd), dtype)
-        torques = jnp.stack(torques) if (n and nd == 2) else jnp.zeros((n,) if nd == 2 else (n, 3), dtype)
-        return d_omega, forces, torques
+        a = fields.acceleration.astype(dtype)
+        if nd == 2:
+            alpha = fields.angular_acceleration.astype(dtype)
+            w = fields.poses.angular_velocity.astype(dtype)
+            # d/dt of the interior momentum |S| V + Omega z x m, with dm/dt = Omega z x m
+            zxm = jnp.stack([-m[:, 1], m[:, 0]], axis=-1)
+            forces = F + on * (area[:, None] * a + alpha[:, None] * zxm - (w**2)[:, None] * m)
+            J = jnp.sum(chi * (r[:, 0] ** 2 + r[:, 1] ** 2), axis=sum_grid) * vol
+            M = jnp.sum(r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0], axis=sum_grid) * vol
+            torques = M + on * (J * alpha + m[:, 0] * a[:, 1] - m[:, 1] * a[:, 0])
+        else:
+            forces = F + on * area[:, None] * a
+            torques = jnp.zeros((chi.shape[0], 3), dtype)
+        return curl(u_lam - u), forces, torques
 
     return penalize

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from jvortex.core.grid import Grid
+from jvortex.core import spectral
+from jvortex.core.grid import Grid, axis_coordinate
 from jvortex.core.operators import make_gradient
 from jvortex.core.poisson import make_velocity_solver
 
@@ -29,7 +30,7 @@ DIAGNOSTICS = ("circulation", "impulse", "enstrophy", "energy", "max_vorticity",
 def impulse(grid: Grid, omega):
     r"""The linear impulse :math:`I = \int x\times\omega\,dx` (2-D: :math:`(\int y\omega, -\int x\omega)`;
     3-D: :math:`\tfrac12\int x\times\omega`) of a grid field, by the node sum."""
-    x = [jnp.asarray(m, omega.dtype) for m in grid.mesh()]
+    x = [axis_coordinate(grid, a, omega.dtype) for a in range(grid.ndim)]  # generated in the program (iota)
     vol = grid.cell_volume
     if grid.ndim == 2:
         return jnp.stack([jnp.sum(x[1] * omega), -jnp.sum(x[0] * omega)]) * vol
@@ -38,7 +39,7 @@ def impulse(grid: Grid, omega):
     return 0.5 * jnp.sum(cross, axis=(1, 2, 3)) * vol
 
 
-def make_diagnostics(grid: Grid, velocity=None):
+def make_diagnostics(grid: Grid, velocity=None, green=None):
     r"""Return ``diagnostics(omega, dt) -> dict`` of the quantities in :data:`DIAGNOSTICS`.
 
     By node sums with :math:`v = h^d`: circulation :math:`\sum_j\omega_j v`, impulse
@@ -46,15 +47,23 @@ def make_diagnostics(grid: Grid, velocity=None):
     :math:`\tfrac12\sum_j|u_j|^2 v` of the induced velocity (without :math:`U_\infty`),
     :math:`\max|\omega|` and the Lagrangian CFL number :math:`\Delta t\max|\partial_j u_i|`.
 
-    ``velocity`` is the closure of :func:`~jvortex.core.poisson.make_velocity_solver`
-    (built here when not given).
+    ``velocity`` is the :class:`~jvortex.core.poisson.VelocitySolver` (built here when not given) and
+    ``green`` its free-space kernel transform when passed as a traced argument. On periodic grids the
+    velocity and its gradient come from one forward transform (:math:`\nabla u` from :math:`\hat u`).
     """
     velocity = velocity or make_velocity_solver(grid)
     grad = make_gradient(grid)
     vol = grid.cell_volume
 
+    def velocity_and_gradient(omega):
+        if grid.all_periodic and hasattr(velocity, "transform"):
+            uh = velocity.transform(spectral.rfft(grid, omega))
+            return spectral.irfft(grid, uh, omega.dtype), spectral.gradient(grid, uh, omega.dtype)
+        u = velocity(omega) if green is None else velocity(omega, green)
+        return u, grad(u)
+
     def diagnostics(omega, dt):
-        u = velocity(omega)
+        u, gu = velocity_and_gradient(omega)
         if grid.ndim == 2:
             circ = jnp.sum(omega) * vol
             enstrophy = jnp.sum(omega**2) * vol
@@ -64,7 +73,7 @@ def make_diagnostics(grid: Grid, velocity=None):
             enstrophy = jnp.sum(omega**2) * vol
             maxw = jnp.sqrt(jnp.max(jnp.sum(omega**2, axis=0)))  # sqrt outside: no 0 * inf in the gradient
         energy = 0.5 * jnp.sum(u**2) * vol
-        lcfl = dt * jnp.max(jnp.abs(grad(u)))
+        lcfl = dt * jnp.max(jnp.abs(gu))
         return {
             "circulation": circ,
             "impulse": impulse(grid, omega),

@@ -17,11 +17,13 @@ import dataclasses
 import math
 from typing import Sequence
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 BOUNDARIES = ("periodic", "unbounded")
 
-__all__ = ["Grid", "BOUNDARIES"]
+__all__ = ["Grid", "BOUNDARIES", "node_coordinates", "axis_coordinate"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -141,3 +143,25 @@ def _as_tuple(value, ndim, name):
     if ndim is not None and len(value) != ndim:
         raise ValueError(f"{name}={value!r}: expected {ndim} entries")
     return value
+
+
+def axis_coordinate(grid: Grid, axis: int, dtype, ndim_out: int | None = None):
+    """The node coordinate along ``axis``, generated in the traced program (``lax.broadcasted_iota``),
+    broadcastable to ``grid.shape`` (length 1 on the other axes; ``ndim_out`` leading-pads with unit axes).
+
+    In a jitted step this is an iota fused into its consumer, not a constant baked into the program.
+    """
+    shape = [1] * grid.ndim
+    shape[axis] = grid.shape[axis]
+    i = jax.lax.broadcasted_iota(dtype, tuple(shape), axis)
+    x = jnp.asarray(grid.lower[axis], dtype) + jnp.asarray(grid.spacing[axis], dtype) * i
+    if ndim_out is not None:
+        x = x.reshape((1,) * (ndim_out - grid.ndim) + x.shape)
+    return x
+
+
+def node_coordinates(grid: Grid, dtype):
+    """Node coordinates ``(*grid.shape, ndim)`` (``ij`` order) generated in the traced program from iota:
+    the in-graph twin of :meth:`Grid.mesh`, for use inside jitted code (no large constants)."""
+    return jnp.stack([jnp.broadcast_to(axis_coordinate(grid, a, dtype), grid.shape) for a in range(grid.ndim)],
+                     axis=-1)

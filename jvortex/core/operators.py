@@ -11,9 +11,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jvortex.core import spectral
 from jvortex.core.grid import Grid
 
-__all__ = ["wavenumbers", "make_gradient", "make_curl", "make_diffusion"]
+__all__ = ["wavenumbers", "make_gradient", "make_curl", "make_diffusion", "Diffusion"]
 
 
 def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> list[np.ndarray]:
@@ -64,22 +65,23 @@ def _fd_derivative(f, axis, h, periodic=False):
     return (8 * (sl(1) - sl(-1)) - (sl(2) - sl(-2))) / (12 * h)
 
 
-def make_gradient(grid: Grid):
+def make_gradient(grid: Grid, method: str = "auto"):
     r"""Return ``grad(f) -> (..., ndim, *shape)``: derivatives of each field along each axis.
 
     Spectral (:math:`\widehat{\partial_a f} = i k_a\hat f`, Nyquist mode dropped) when every axis
-    is periodic, the fourth-order centred finite difference
-    :math:`(8(f_{i+1} - f_{i-1}) - (f_{i+2} - f_{i-2}))/(12h)` otherwise (cubic-extrapolated
-    ghost nodes at unbounded edges, wrap on periodic axes).
+    is periodic (``method="auto"`` or ``"spectral"``), the fourth-order centred finite difference
+    :math:`(8(f_{i+1} - f_{i-1}) - (f_{i+2} - f_{i-2}))/(12h)` otherwise or with ``method="fd"``
+    (cubic-extrapolated ghost nodes at unbounded edges, wrap on periodic axes). To differentiate a
+    field whose transform is at hand, use :func:`jvortex.core.spectral.gradient` (no forward transform).
     """
-    axes = tuple(range(-grid.ndim, 0))
-    if grid.all_periodic:
-        ks = [jnp.asarray(k) for k in wavenumbers(grid, zero_nyquist=True)]
+    if method not in ("auto", "spectral", "fd"):
+        raise ValueError(f"method={method!r}: allowed values are 'auto', 'spectral', 'fd'")
+    if method == "spectral" and not grid.all_periodic:
+        raise ValueError("method='spectral' needs every axis periodic")
+    if grid.all_periodic and method != "fd":
 
         def grad(f):
-            fh = jnp.fft.rfftn(f, axes=axes)
-            parts = [jnp.fft.irfftn(1j * k.astype(fh.real.dtype) * fh, s=grid.shape, axes=axes) for k in ks]
-            return jnp.stack([p.astype(f.dtype) for p in parts], axis=-grid.ndim - 1)
+            return spectral.gradient(grid, spectral.rfft(grid, f), f.dtype)
 
         return grad
 
@@ -113,8 +115,65 @@ def make_curl(grid: Grid):
     return curl
 
 
-def make_diffusion(grid: Grid):
-    r"""Return ``diffuse(omega, nu_dt)``: one step of :math:`\partial_t\omega = \nu\Delta\omega`.
+class Diffusion:
+    r"""``diffuse(omega, nu_dt)``: one step of :math:`\partial_t\omega = \nu\Delta\omega` (:func:`make_diffusion`).
+
+    :meth:`factor` is the exact spectral factor :math:`e^{-\nu\Delta t|k|^2}` on an all-periodic grid,
+    for a caller that holds :math:`\hat\omega` already (:meth:`spectral`).
+    """
+
+    def __init__(self, grid: Grid):
+        self.grid = grid
+        self.per = [a for a in range(grid.ndim) if grid.periodic[a]]
+        self.unb = [a for a in range(grid.ndim) if not grid.periodic[a]]
+
+    def __repr__(self):
+        return f"Diffusion({self.grid!r})"
+
+    def factor(self, nu_dt, dtype):
+        r""":math:`e^{-\nu\Delta t|k|^2}` on the rfft of an all-periodic grid (wavenumbers from iota)."""
+        return jnp.exp(-jnp.asarray(nu_dt, dtype) * spectral.k_squared(self.grid, dtype))
+
+    def spectral(self, wh, nu_dt):
+        """The diffused transform :math:`e^{-\nu\Delta t|k|^2}\hat\omega` (all-periodic grids)."""
+        return wh * self.factor(nu_dt, wh.real.dtype)
+
+    def __call__(self, omega, nu_dt):
+        grid, per, unb = self.grid, self.per, self.unb
+        nd = grid.ndim
+        lead = omega.ndim - nd
+        out = omega
+        if per and not unb:
+            return spectral.irfft(grid, self.spectral(spectral.rfft(grid, omega), nu_dt), omega.dtype)
+        if per:
+            # mixed grids: the periodic axes moved to the end, each with its 1-D wavenumbers (broadcast)
+            axes = tuple(lead + a for a in per)
+            dst = tuple(range(out.ndim - len(per), out.ndim))
+            moved = jnp.moveaxis(out, axes, dst)
+            k2 = 0.0
+            for j, a in enumerate(per):
+                n, h = grid.shape[a], grid.spacing[a]
+                last = j == len(per) - 1
+                k = 2 * np.pi * (np.fft.rfftfreq(n, h) if last else np.fft.fftfreq(n, h))
+                shape = [1] * len(per)
+                shape[j] = k.size
+                k2 = k2 + jnp.asarray((k**2).reshape(shape), omega.dtype)
+            fh = jnp.fft.rfftn(moved, axes=dst) * jnp.exp(-nu_dt * k2)
+            moved = jnp.fft.irfftn(fh, s=tuple(grid.shape[a] for a in per), axes=dst).astype(omega.dtype)
+            out = jnp.moveaxis(moved, dst, axes)
+        lap = 0.0
+        for a in unb:
+            ax = lead + a
+            pad = [(0, 0)] * out.ndim
+            pad[ax] = (1, 1)
+            g = jnp.pad(out, pad)
+            n = grid.shape[a]
+            lap = lap + (jax.lax.slice_in_dim(g, 2, n + 2, axis=ax) - 2 * out + jax.lax.slice_in_dim(g, 0, n, axis=ax))
+        return out + (nu_dt / grid.h**2) * lap
+
+
+def make_diffusion(grid: Grid) -> Diffusion:
+    r"""Return ``diffuse(omega, nu_dt)``: one step of :math:`\partial_t\omega = \nu\Delta\omega` (a :class:`Diffusion`).
 
     The Laplacian is a sum of commuting one-axis operators, so
     :math:`e^{\nu\Delta t\Delta} = \prod_a e^{\nu\Delta t\,\partial_a^2}` exactly:
@@ -122,47 +181,6 @@ def make_diffusion(grid: Grid):
     unbounded axes an explicit Euler step of the second-order 3-point
     Laplacian with zero values outside the box (stable for
     :math:`\nu\Delta t/h^2 \le 1/(2 d_u)`, :math:`d_u` the number of unbounded
-    axes; see :func:`jvortex.solver.stable_dt`).
+    axes; see :func:`jvortex.solver.timestep.stable_dt`).
     """
-    per = [a for a in range(grid.ndim) if grid.periodic[a]]
-    unb = [a for a in range(grid.ndim) if not grid.periodic[a]]
-    nd = grid.ndim
-    if per:
-        k2 = 0.0
-        for j, a in enumerate(per):
-            n, h = grid.shape[a], grid.spacing[a]
-            last = j == len(per) - 1
-            k = 2 * np.pi * (np.fft.rfftfreq(n, h) if last else np.fft.fftfreq(n, h))
-            shape = [1] * len(per)
-            shape[j] = k.size
-            k2 = k2 + (k**2).reshape(shape)
-        k2 = np.asarray(k2)
-
-    def diffuse(omega, nu_dt):
-        lead = omega.ndim - nd
-        out = omega
-        if per:
-            axes = tuple(lead + a for a in per)
-            # move the periodic axes to the end so that broadcasting of k2 is simple
-            src = axes
-            dst = tuple(range(out.ndim - len(per), out.ndim))
-            moved = jnp.moveaxis(out, src, dst)
-            fh = jnp.fft.rfftn(moved, axes=dst)
-            fh = fh * jnp.exp(-nu_dt * jnp.asarray(k2, dtype=omega.dtype))
-            moved = jnp.fft.irfftn(fh, s=tuple(grid.shape[a] for a in per), axes=dst).astype(omega.dtype)
-            out = jnp.moveaxis(moved, dst, src)
-        if unb:
-            lap = 0.0
-            for a in unb:
-                ax = lead + a
-                pad = [(0, 0)] * out.ndim
-                pad[ax] = (1, 1)
-                g = jnp.pad(out, pad)
-                n = grid.shape[a]
-                lap = lap + (
-                    jax.lax.slice_in_dim(g, 2, n + 2, axis=ax) - 2 * out + jax.lax.slice_in_dim(g, 0, n, axis=ax)
-                )
-            out = out + (nu_dt / grid.h**2) * lap
-        return out
-
-    return diffuse
+    return Diffusion(grid)

@@ -28,44 +28,110 @@ the solver, not here.
   The error is :math:`O(\varepsilon^{2m})` for smooth vorticity well inside
   the box; the default :math:`\varepsilon = 2h`. Mixed periodic/unbounded
   grids are not supported yet.
+
+**Constants.** Periodic wavenumbers are generated in the traced program
+(:mod:`jvortex.core.spectral`). The free-space kernel's transform is computed once per grid in
+float64 (numpy) and handed over in the run's dtype by :meth:`VelocitySolver.constants` (cached per
+dtype); a compiled step takes it as an argument (``green=``), so it is not baked into the program.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax.numpy as jnp
 import numpy as np
 from scipy.special import erf
 
+from jvortex.core import spectral
 from jvortex.core.grid import Grid
-from jvortex.core.operators import wavenumbers
 
-__all__ = ["make_velocity_solver", "UNBOUNDED_ORDERS"]
+__all__ = ["make_velocity_solver", "VelocitySolver", "UNBOUNDED_ORDERS"]
 
 UNBOUNDED_ORDERS = {2: (2, 4, 6), 3: (2, 4)}
 
 
-def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.0):
-    r"""Return the pure closure ``velocity(omega) -> u`` for ``grid``: :math:`u = \nabla\times\psi`,
-    :math:`-\Delta\psi = \omega` (without :math:`U_\infty`).
+def _check_omega(grid, omega):
+    want = grid.shape if grid.ndim == 2 else (3,) + grid.shape
+    if tuple(omega.shape) != want:
+        raise ValueError(f"omega.shape={tuple(omega.shape)!r}: expected {want!r} for this grid")
+
+
+class VelocitySolver:
+    r"""``velocity(omega, green=None) -> u``: :math:`u = \nabla\times\psi`, :math:`-\Delta\psi = \omega` on a grid.
+
+    Built by :func:`make_velocity_solver`; a pure callable (no state). ``omega`` has shape
+    ``grid.shape`` in 2-D and ``(3, *grid.shape)`` in 3-D; ``u`` has shape ``(ndim, *grid.shape)``.
+
+    * :meth:`from_transform` (periodic grids): ``u`` from :math:`\hat\omega` (no forward transform);
+      :meth:`transform` the velocity's own transform :math:`\hat u`, from which
+      :func:`jvortex.core.spectral.gradient` gives :math:`\nabla u` with inverse transforms only.
+    * :meth:`constants` (unbounded grids): the kernel transform to pass as ``green``, in a dtype.
+    """
+
+    def __init__(self, grid: Grid, order: int | None, sigma: float):
+        self.grid, self.order, self.sigma = grid, order, sigma
+        self.periodic = grid.all_periodic
+
+    def __repr__(self):
+        return f"VelocitySolver({self.grid!r}, order={self.order}, sigma={self.sigma})"
+
+    # ------------------------------------------------------------- periodic
+    def transform(self, wh):
+        r""":math:`\hat u = i k\times\hat\omega/|k|^2` from :math:`\hat\omega` (periodic grids)."""
+        return spectral.curl_inverse_laplacian(self.grid, wh)
+
+    def from_transform(self, wh, dtype=None):
+        """The velocity on the grid from the vorticity's transform ``wh`` (periodic grids)."""
+        if not self.periodic:
+            raise ValueError("VelocitySolver.from_transform: periodic grids only")
+        return spectral.irfft(self.grid, self.transform(wh), dtype)
+
+    # ------------------------------------------------------------ unbounded
+    def constants(self, dtype):
+        r"""The transform of the regularised kernel on the doubled box, ``(d, *big spectral shape)``
+        complex, for the real ``dtype`` (``None`` on periodic grids). Cached per dtype."""
+        if self.periodic:
+            return None
+        return _green_hat_device(self.grid, self.order, self.sigma, jnp.dtype(dtype).name)
+
+    def __call__(self, omega, green=None):
+        grid = self.grid
+        _check_omega(grid, omega)
+        rdt = omega.dtype
+        if self.periodic:
+            return self.from_transform(spectral.rfft(grid, omega), rdt)
+        big = tuple(2 * n for n in grid.shape)
+        axes = tuple(range(-grid.ndim, 0))
+        K = self.constants(rdt) if green is None else green
+        wh = jnp.fft.rfftn(omega, s=big, axes=axes)
+        if grid.ndim == 2:
+            uh = K * wh[None]
+        else:
+            uh = jnp.stack([K[1] * wh[2] - K[2] * wh[1], K[2] * wh[0] - K[0] * wh[2], K[0] * wh[1] - K[1] * wh[0]])
+        crop = (slice(None),) + tuple(slice(0, n) for n in grid.shape)
+        return jnp.fft.irfftn(uh, s=big, axes=axes)[crop].astype(rdt)
+
+
+def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.0) -> VelocitySolver:
+    r"""Return the pure ``velocity(omega) -> u`` for ``grid``: :math:`u = \nabla\times\psi`,
+    :math:`-\Delta\psi = \omega` (without :math:`U_\infty`); a :class:`VelocitySolver`.
 
     Periodic grids: :math:`\hat u = i\,k\times\hat\omega/|k|^2`, exact. Unbounded grids:
     :math:`u = K_\varepsilon * \omega` by the zero-padded FFT convolution of Hockney & Eastwood
     (1988) with the regularised kernels of Hejlesen et al. (2013) (formulas in the module
-    docstring), error :math:`O(\varepsilon^{2m})`.
+    docstring), error :math:`O(\varepsilon^{2m})`. Safe to call inside ``jit``/``grad``/``vmap``
+    (its constants are numpy, or generated in the program).
 
     Args:
       grid: the grid; all axes periodic, or all unbounded.
       order: unbounded only, the order ``2m`` of the regularised kernel
         (2-D: 2, 4, 6; 3-D: 2, 4); ``None`` takes the highest.
       sigma: unbounded only, the smoothing radius in grid spacings, ``eps = sigma * h``.
-
-    ``omega`` has shape ``grid.shape`` in 2-D and ``(3, *grid.shape)`` in 3-D;
-    ``u`` has shape ``(ndim, *grid.shape)``.
     """
     if grid.all_periodic:
-        return _periodic(grid)
+        return VelocitySolver(grid, None, None)
     if grid.all_unbounded:
         if order is None:
             order = max(UNBOUNDED_ORDERS[grid.ndim])
@@ -73,43 +139,11 @@ def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.
             raise ValueError(f"order={order!r}: allowed values in {grid.ndim}-D are {UNBOUNDED_ORDERS[grid.ndim]}")
         if not (sigma > 0 and math.isfinite(sigma)):
             raise ValueError(f"sigma={sigma!r}: must be a positive number of grid spacings")
-        return _unbounded(grid, order, sigma)
+        return VelocitySolver(grid, order, float(sigma))
     raise ValueError(
         f"grid.boundary={grid.boundary!r}: mixed periodic/unbounded axes are not supported by the "
         "velocity solver yet; use all 'periodic' or all 'unbounded'"
     )
-
-
-def _check_omega(grid, omega):
-    want = grid.shape if grid.ndim == 2 else (3,) + grid.shape
-    if omega.shape != want:
-        raise ValueError(f"omega.shape={omega.shape!r}: expected {want!r} for this grid")
-
-
-def _periodic(grid: Grid):
-    ks = [jnp.asarray(k) for k in wavenumbers(grid, zero_nyquist=True)]
-    k2 = sum(jnp.asarray(k) ** 2 for k in wavenumbers(grid))
-    inv_k2 = jnp.asarray(np.where(np.asarray(k2) == 0, 0.0, 1.0 / np.where(np.asarray(k2) == 0, 1.0, np.asarray(k2))))
-    axes = tuple(range(-grid.ndim, 0))
-
-    def velocity(omega):
-        _check_omega(grid, omega)
-        rdt = omega.dtype
-        wh = jnp.fft.rfftn(omega, axes=axes)
-        ik = [1j * k.astype(rdt) for k in ks]
-        ik2 = inv_k2.astype(rdt)
-        if grid.ndim == 2:
-            uh = (ik[1] * wh * ik2, -ik[0] * wh * ik2)
-        else:
-            w = wh * ik2
-            uh = (
-                ik[1] * w[2] - ik[2] * w[1],
-                ik[2] * w[0] - ik[0] * w[2],
-                ik[0] * w[1] - ik[1] * w[0],
-            )
-        return jnp.stack([jnp.fft.irfftn(c, s=grid.shape, axes=axes).astype(rdt) for c in uh])
-
-    return velocity
 
 
 def _q(ndim, order, rho):
@@ -121,15 +155,16 @@ def _q(ndim, order, rho):
     return erf(rho / np.sqrt(2)) - np.sqrt(2 / np.pi) * rho * poly * e
 
 
-def _unbounded(grid: Grid, order: int, sigma: float):
+@functools.lru_cache(maxsize=8)
+def _green_hat(grid: Grid, order: int, sigma: float) -> np.ndarray:
+    """The kernel transform in complex128 (numpy), once per (grid, order, sigma)."""
     h = grid.h
     eps = sigma * h
     big = tuple(2 * n for n in grid.shape)
     # separations on the doubled periodic box: 0..n-1, then -n..-1
     seps = [h * np.where(np.arange(m) < m // 2, np.arange(m), np.arange(m) - m) for m in big]
     X = np.meshgrid(*seps, indexing="ij")
-    r2 = sum(x**2 for x in X)
-    r = np.sqrt(r2)
+    r = np.sqrt(sum(x**2 for x in X))
     safe_r = np.where(r == 0, 1.0, r)
     q = _q(grid.ndim, order, r / eps)
     vol = grid.cell_volume
@@ -139,24 +174,10 @@ def _unbounded(grid: Grid, order: int, sigma: float):
     else:
         fac = np.where(r == 0, 0.0, q / (4 * np.pi * safe_r**3)) * vol
         kernel = [-X[i] * fac for i in range(3)]  # u = K x omega, K = -(x) q / (4 pi r^3)
-    khat = [jnp.asarray(np.fft.rfftn(k)) for k in kernel]
-    axes = tuple(range(-grid.ndim, 0))
-    crop = tuple(slice(0, n) for n in grid.shape)
+    return np.stack([np.fft.rfftn(k) for k in kernel])
 
-    def velocity(omega):
-        _check_omega(grid, omega)
-        rdt = omega.dtype
-        cdt = jnp.result_type(rdt, jnp.complex64)
-        wh = jnp.fft.rfftn(omega, s=big, axes=axes)
-        K = [k.astype(cdt) for k in khat]
-        if grid.ndim == 2:
-            uh = [K[0] * wh, K[1] * wh]
-        else:
-            uh = [
-                K[1] * wh[2] - K[2] * wh[1],
-                K[2] * wh[0] - K[0] * wh[2],
-                K[0] * wh[1] - K[1] * wh[0],
-            ]
-        return jnp.stack([jnp.fft.irfftn(c, s=big, axes=axes)[crop].astype(rdt) for c in uh])
 
-    return velocity
+@functools.lru_cache(maxsize=16)
+def _green_hat_device(grid: Grid, order: int, sigma: float, dtype: str):
+    cdt = jnp.result_type(jnp.dtype(dtype), jnp.complex64)
+    return jnp.asarray(_green_hat(grid, order, sigma).astype(cdt))

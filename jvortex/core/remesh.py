@@ -60,7 +60,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Callable
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -71,7 +71,7 @@ from jvortex.core.kernels import Kernel, get_kernel
 
 METHODS = ("stencil", "scatter")
 
-__all__ = ["Remesher", "make_remesher", "METHODS", "stencil_overflow"]
+__all__ = ["Remesher", "StencilWeights", "make_remesher", "METHODS", "stencil_overflow"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,6 +90,8 @@ class Remesher:
     kernel: Kernel
     method: str
     max_shift: int
+    weights: Callable
+    overflow: Callable
 
 
 def make_remesher(grid: Grid, kernel: str | Kernel = "m4p", method: str = "stencil", max_shift: int = 2) -> Remesher:
@@ -124,10 +126,24 @@ def make_remesher(grid: Grid, kernel: str | Kernel = "m4p", method: str = "stenc
     if method == "stencil":
         remesh = _stencil_remesh(grid, kernel, max_shift)
         interp = _stencil_interp(grid, kernel, max_shift)
+        reach = kernel.half_support - 1 + max_shift
+
+        def weights(disp, dtype=None):
+            return _stencil_weights(grid, kernel, disp, reach, disp.dtype if dtype is None else dtype)
+
+        def overflow(disp, w=None):
+            w = weights(disp) if w is None else w
+            return jnp.max(jnp.abs(w.s)) > max_shift
     else:
         remesh = _scatter_remesh(grid, kernel)
         interp = _gather_interp(grid, kernel)
-    return Remesher(remesh, interp, kernel, method, max_shift)
+
+        def weights(disp, dtype=None):
+            return None
+
+        def overflow(disp, w=None):
+            return jnp.zeros((), bool)
+    return Remesher(remesh, interp, kernel, method, max_shift, weights, overflow)
 
 
 # ----------------------------------------------------------------- helpers
@@ -208,6 +224,29 @@ def _residual(grid, disp, dtype):
     return s - n0.reshape((-1,) + (1,) * grid.ndim).astype(s.dtype), n0
 
 
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["s", "n0", "w"], meta_fields=[])
+@dataclasses.dataclass(frozen=True)
+class StencilWeights:
+    r"""What one displacement fixes for the stencil form, computed once per Runge-Kutta stage.
+
+    ``s``: the residual displacement in cells after the common shift ``(ndim, *shape)``; ``n0``: the
+    common integer shift per axis (the rounded mean, no gradient); ``w``: per axis, the kernel
+    weights :math:`W(s_a - o)` of every offset :math:`o = -r..r` stacked, ``(2r + 1, *shape)``.
+    Remeshing, interpolation and the overflow check all read it; their derivatives are taken
+    through the displacement by the custom rules (module docstring), never through these arrays.
+    """
+
+    s: Any
+    n0: Any
+    w: Any
+
+
+def _stencil_weights(grid, kernel, disp, reach, dtype):
+    s, n0 = _residual(grid, disp, dtype)
+    s = jax.lax.stop_gradient(s)
+    return StencilWeights(s, n0, tuple(_offset_weights(grid, kernel, s, reach, a) for a in range(grid.ndim)))
+
+
 def _sum_offsets(grid, width, term, zero):
     """``sum over ks in [0, width)^ndim of term(ks)`` (an array or a tuple of arrays).
 
@@ -256,14 +295,20 @@ def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
     width = 2 * reach + 1
     nd = grid.ndim
 
-    def value(fields, disp, orders):
-        """``sum_i remesh_{orders[i]}(fields[i], disp)`` for fields of one shape."""
+    def value(fields, disp, pre, orders):
+        """``sum_i remesh_{orders[i]}(fields[i], disp)`` for fields of one shape (``pre``: shared weights or None)."""
         q = fields[0]
         lead = q.ndim - nd
-        s, n0 = _residual(grid, disp, q.dtype)
+        s, n0 = (pre.s.astype(q.dtype), pre.n0) if pre is not None else _residual(grid, disp, q.dtype)
+
+        def stack(a, m):
+            if m == 0 and pre is not None:
+                return pre.w[a].astype(q.dtype)
+            return _offset_weights(grid, kernel, s, reach, a, m)
+
         # move the particles' birth nodes (and their weights) by the common shift, then gather with the residual
         w = {(a, m[a]): None for m in orders for a in range(nd)}
-        w = {key: _shift_pad(grid, _offset_weights(grid, kernel, s, reach, *key), 1, n0, +1, reach) for key in w}
+        w = {key: _shift_pad(grid, stack(*key), 1, n0, +1, reach) for key in w}
         items = [(_shift_pad(grid, f, lead, n0, +1, reach), m) for f, m in zip(fields, orders)]
 
         def term(ks):
@@ -279,13 +324,14 @@ def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
 
         return _roll_periodic(grid, _sum_offsets(grid, width, term, jnp.zeros_like(q)), n0, +1)
 
-    @functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
-    def remesh_sum(fields, disp, orders):
-        return value(fields, disp, orders)
+    @functools.partial(jax.custom_jvp, nondiff_argnums=(3,))
+    def remesh_sum(fields, disp, pre, orders):
+        return value(fields, disp, pre, orders)
 
     def remesh_sum_jvp(orders, primals, tangents):
-        (fields, disp), (dfields, ddisp) = primals, tangents
-        out = value(fields, disp, orders)
+        # the shared weights' tangent is ignored: they are a function of disp, whose tangent is used
+        (fields, disp, pre), (dfields, ddisp, _) = primals, tangents
+        out = value(fields, disp, pre, orders)
         lin = {}  # derivative orders -> field (terms with equal orders share one pass)
 
         def add(m, f):
@@ -301,12 +347,12 @@ def _stencil_remesh(grid: Grid, kernel: Kernel, max_shift: int):
                     add(_unit(m, a), f * ds[a])
         if not lin:
             return out, jnp.zeros_like(out)
-        return out, remesh_sum(tuple(lin.values()), disp, tuple(lin))
+        return out, remesh_sum(tuple(lin.values()), disp, pre, tuple(lin))
 
     remesh_sum.defjvp(remesh_sum_jvp, symbolic_zeros=True)
 
-    def remesh(q, disp):
-        return remesh_sum((q,), disp, ((0,) * nd,))
+    def remesh(q, disp, weights=None):
+        return remesh_sum((q,), disp, weights, ((0,) * nd,))
 
     return remesh
 
@@ -316,13 +362,14 @@ def _stencil_interp(grid: Grid, kernel: Kernel, max_shift: int):
     width = 2 * reach + 1
     nd = grid.ndim
 
-    def value(fields, disp, orders):
+    def value(fields, disp, pre, orders):
         """``tuple(tuple(interpolate_m(f, disp) for m in ms) for f, ms in zip(fields, orders))`` in one pass."""
         f = fields[0]
         lead = f.ndim - nd
-        s, n0 = _residual(grid, disp, f.dtype)
+        s, n0 = (pre.s.astype(f.dtype), pre.n0) if pre is not None else _residual(grid, disp, f.dtype)
         w = {(a, m[a]): None for ms in orders for m in ms for a in range(nd)}
-        w = {key: _offset_weights(grid, kernel, s, reach, *key) for key in w}
+        w = {key: (pre.w[key[0]].astype(f.dtype) if key[1] == 0 and pre is not None
+                   else _offset_weights(grid, kernel, s, reach, *key)) for key in w}
         padded = [_shift_pad(grid, _roll_periodic(grid, g, n0, -1), lead, n0, -1, reach) for g in fields]
         out_shape = f.shape[:lead] + grid.shape
 
@@ -344,19 +391,19 @@ def _stencil_interp(grid: Grid, kernel: Kernel, max_shift: int):
         flat = iter(_sum_offsets(grid, width, term, zero))
         return tuple(tuple(next(flat) for _ in ms) for ms in orders)
 
-    @functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
-    def interp_multi(f, disp, orders):
-        return value((f,), disp, (orders,))[0]
+    @functools.partial(jax.custom_jvp, nondiff_argnums=(3,))
+    def interp_multi(f, disp, pre, orders):
+        return value((f,), disp, pre, (orders,))[0]
 
     def interp_multi_jvp(orders, primals, tangents):
-        (f, disp), (df, ddisp) = primals, tangents
+        (f, disp, pre), (df, ddisp, _) = primals, tangents
         need = list(orders)
         if not _is_zero(ddisp):
             need += [m2 for m in orders for m2 in (_unit(m, a) for a in range(nd)) if m2 not in need]
         if _is_zero(df):
-            vals, lin = value((f,), disp, (tuple(need),))[0], [None] * len(orders)
+            vals, lin = value((f,), disp, pre, (tuple(need),))[0], [None] * len(orders)
         else:  # the tangent's interpolate_m(df) in the same pass (it is linear in df with weights of disp only)
-            vals, lin = value((f, df), disp, (tuple(need), orders))
+            vals, lin = value((f, df), disp, pre, (tuple(need), orders))
         vals = dict(zip(need, vals))
         out = tuple(vals[m] for m in orders)
         tan = list(lin)
@@ -370,8 +417,8 @@ def _stencil_interp(grid: Grid, kernel: Kernel, max_shift: int):
 
     interp_multi.defjvp(interp_multi_jvp, symbolic_zeros=True)
 
-    def interpolate(f, disp):
-        return interp_multi(f, disp, ((0,) * nd,))[0]
+    def interpolate(f, disp, weights=None):
+        return interp_multi(f, disp, weights, ((0,) * nd,))[0]
 
     return interpolate
 
@@ -410,7 +457,7 @@ def _combinations(per_axis):
 
 
 def _scatter_remesh(grid: Grid, kernel: Kernel):
-    def remesh(q, disp):
+    def remesh(q, disp, weights=None):
         lead = q.shape[: q.ndim - grid.ndim]
         combos = _combinations(_scatter_indices(grid, kernel, disp, q.dtype))
         # one scatter over all taps: (taps, ...) indices and values
@@ -423,7 +470,7 @@ def _scatter_remesh(grid: Grid, kernel: Kernel):
 
 
 def _gather_interp(grid: Grid, kernel: Kernel):
-    def interpolate(f, disp):
+    def interpolate(f, disp, weights=None):
         total = jnp.zeros_like(f)
         for idx, w in _combinations(_scatter_indices(grid, kernel, disp, f.dtype)):
             vals = f.at[(Ellipsis,) + idx].get(mode="fill", fill_value=0)

@@ -84,7 +84,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvortex.solver.step import Config, Params, State, make_simulate
+from jvortex.solver import Config, Params, State, make_simulate
 
 __all__ = [
     "stack",

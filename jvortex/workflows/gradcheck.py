@@ -403,7 +403,7 @@ def mosaic_problem(dtype=jnp.float32, n: int = 16, nu: float = 0.001, dt: float 
     from jvortex.core.grid import Grid
     from jvortex.core.operators import make_gradient
     from jvortex.core.poisson import make_velocity_solver
-    from jvortex.solver.step import Config, init_state, make_params, make_simulate
+    from jvortex.solver import Config, init_state, make_params, make_simulate
 
     if config is None:
         config = Config(Grid((n, n), 0.0, 2 * math.pi, "periodic"))

@@ -23,7 +23,7 @@ import numpy as np
 
 from jvortex.app.plotting import figure, plot_vorticity, save
 from jvortex.app.runner import run_setup
-from jvortex.solver.step import operators
+from jvortex.solver import operators
 from jvortex.app.cases import cylinder
 from jvortex.app.cases.base import Case, Check, Validation
 
@@ -52,7 +52,7 @@ def recirculation_length(config, omega, u_inf=(1.0, 0.0)):
     two rows around y = 0 when no row lies on it). Zero when there is no bubble, i.e.
     when ``u_x`` is not negative within two cells of the rear."""
     grid = config.grid
-    u = np.asarray(operators(config)[0](jnp.asarray(omega)))[0] + u_inf[0]
+    u = np.asarray(operators(config).velocity(jnp.asarray(omega)))[0] + u_inf[0]
     x, y = grid.axes()
     j = int(np.searchsorted(y, 0.0))  # y[j-1] < 0 <= y[j]
     wy = (0.0 - y[j - 1]) / (y[j] - y[j - 1])

@@ -106,9 +106,9 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     V = np.asarray(hist["series"]["velocity"])[:, 2]
     # the shear rate the disc sees: the mean profile's slope over |y| < H/4 in the column farthest from the
     # disc (the walls slip by a few per cent of U, so it is below the nominal 2U/H)
-    from jvortex.solver.step import operators
+    from jvortex.solver import operators
 
-    u = np.asarray(operators(s.config)[0](state.omega))[0]
+    u = np.asarray(operators(s.config).velocity(state.omega))[0]
     yy = s.config.grid.axes()[1]
     band = np.abs(yy) < p["height"] / 4
     g = float(np.polyfit(yy[band], u[:4, band].mean(0), 1)[0])

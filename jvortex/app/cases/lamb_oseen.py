@@ -80,7 +80,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     X, Y = grid.mesh()
     g, nu, t0 = p["gamma"], p["nu"], p["t0"]
     # 1. velocity from vorticity against the exact profile
-    u = np.asarray(solver.operators(s.config)[0](s.state.omega))
+    u = np.asarray(solver.operators(s.config).velocity(s.state.omega))
     ue = velocity_exact(X, Y, 0.0, g, nu, t0)
     err_u = float(np.linalg.norm(u - ue) / np.linalg.norm(ue))
     # 2. viscous decay over time

@@ -80,7 +80,7 @@ def setup(p) -> Setup:
     lim = solver.dt_limits(probe, omega0, p["nu"], U_INF, cfl=p["cfl"])
     n_steps, save_every, dt = steps_for(p["t_end"], lim["lagrangian"])
     # enough stencil reach for the vortex's own velocity over one step
-    u = solver.operators(probe)[0](omega0)
+    u = solver.operators(probe).velocity(omega0)
     dev = float(jnp.max(jnp.abs(u - jnp.mean(u, axis=(1, 2), keepdims=True))))
     max_shift = max(2, math.ceil(1.1 * dev * dt / grid.h + 0.5))
     config = solver.Config(grid, kernel=p["kernel"], scheme=p["scheme"], remesh="stencil", max_shift=max_shift)

@@ -1,0 +1,362 @@
+r"""What fixes a simulation: the static :class:`Config`, the differentiable :class:`Params`, and the
+grid operators a configuration builds (:func:`make_operators`).
+
+The :class:`Config` is frozen and hashable: grid, kernel, scheme, remesher and every option that
+changes array shapes or code paths, plus :class:`Stages`, the builders of the step's stages (a user
+replaces one there without editing the step). The :class:`Params` pytree holds everything one may
+differentiate: viscosity, time step, free stream, penalization parameter, the bodies (their shapes
+and motions are pytrees) and gravity.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jvortex.bodies import collisions
+from jvortex.bodies.fields import make_body_fields
+from jvortex.bodies.motions import Body, is_free
+from jvortex.bodies.outflow import check_width
+from jvortex.bodies.penalization import make_penalization
+from jvortex.core.grid import Grid
+from jvortex.core.kernels import get_kernel
+from jvortex.core.operators import Diffusion, make_curl, make_diffusion, make_gradient
+from jvortex.core.poisson import UNBOUNDED_ORDERS, VelocitySolver, make_velocity_solver
+from jvortex.core.remesh import METHODS, Remesher, make_remesher
+from jvortex.core.transport import get_scheme
+
+__all__ = ["Config", "Stages", "Params", "make_params", "Operators", "make_operators", "operators", "constants",
+           "DEFAULT_LAMBDA", "MEAN_FLOWS", "STAGE_NAMES"]
+
+MEAN_FLOWS = ("fixed", "momentum")
+
+#: the stages of a step, in the order :func:`jvortex.solver.step.make_step` runs them
+STAGE_NAMES = ("body_fields", "collisions", "free_bodies", "penalization", "diffusion", "transport", "forcing",
+               "outflow", "motion")
+
+
+@dataclasses.dataclass(frozen=True)
+class Stages:
+    r"""Builders of the step's stages; ``None`` takes the default of :mod:`jvortex.solver.stages`.
+
+    Each builder is called once as ``builder(config, ops)`` (``ops`` the :class:`Operators`) and returns
+    the stage, a pure function of explicit pytrees with the signature of its default:
+
+    * ``body_fields(state, params) -> BodyFields | None`` (:func:`~jvortex.solver.stages.make_body_fields_stage`);
+    * ``collisions(state, params, fields) -> Contacts``;
+    * ``free_bodies(state, params, fields, u, contacts) -> (state, fields)``;
+    * ``penalization(state, params, fields, u) -> state``;
+    * ``diffusion(state, params, spectrum) -> (state, spectrum)`` (half a step);
+    * ``transport(state, params, spectrum) -> state``;
+    * ``forcing(state, params) -> state`` (no default: none);
+    * ``outflow(state, params) -> state``;
+    * ``motion(state, params) -> state`` (poses and clock).
+
+    ``spectrum`` is ``rfftn`` of ``state.omega`` over the grid axes when a stage has it (periodic grids),
+    else ``None``. Builders must be hashable (plain functions are).
+    """
+
+    body_fields: Callable | None = None
+    collisions: Callable | None = None
+    free_bodies: Callable | None = None
+    penalization: Callable | None = None
+    diffusion: Callable | None = None
+    transport: Callable | None = None
+    forcing: Callable | None = None
+    outflow: Callable | None = None
+    motion: Callable | None = None
+
+    def __post_init__(self):
+        for name in STAGE_NAMES:
+            b = getattr(self, name)
+            if b is not None and not callable(b):
+                raise ValueError(f"Stages.{name}={b!r}: expected a builder, builder(config, ops) -> stage")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    r"""Static configuration: everything that fixes shapes and code paths.
+
+    Attributes:
+      grid: the :class:`~jvortex.core.grid.Grid`.
+      kernel: remeshing/interpolation kernel (``"m4p"``, ``"lambda42"``, ``"lambda64"``, ``"linear"``).
+      scheme: time integrator (``"rk2"`` Heun, ``"rk4"``, ``"euler"``).
+      remesh: ``"stencil"`` (scatter-free, default) or ``"scatter"``.
+      max_shift: stencil form: the largest particle excursion in cells beyond
+        the common shift; :func:`~jvortex.solver.timestep.stable_dt` respects it and a step that
+        exceeds it fails (:mod:`jvortex.solver.errors`).
+      poisson_order, poisson_sigma: regularisation of the unbounded Green's
+        function: order (2-D: 2, 4, 6; 3-D: 2, 4; ``None``: the highest) and
+        smoothing radius in grid spacings.
+      smoothing: half-width :math:`\varepsilon/h` of the bodies' smoothed
+        Heaviside :math:`\chi = H_\varepsilon(\phi)`, in grid spacings (>= 1).
+      mask_shift: the mask is :math:`\chi = H_\varepsilon(\phi - s\varepsilon)`; the
+        default ``s = 1`` puts its support inside the body (:math:`\phi > 0`),
+        so that with :math:`\lambda\Delta t \gg 1` no-slip holds at the true
+        surface and not :math:`\varepsilon` outside it (``s = 0``: the centred
+        mask, whose body is effectively :math:`\approx\varepsilon` thicker; see
+        the README's cylinder study).
+      penalization_iterations: penalization updates per step (each one solves
+        the velocity again); one is the standard scheme, more drive the slip
+        inside the bodies geometrically to zero within the step.
+      damping_width: outflow band in cells along every unbounded edge where
+        vorticity is damped (:mod:`jvortex.bodies.outflow`); 0 for none.
+      mean_flow: periodic boxes: ``"fixed"`` keeps the box-mean velocity at
+        :math:`U_\infty` (zero net volume flux relative to it, like a closed
+        vessel); ``"momentum"`` lets it absorb the free bodies' excess momentum
+        so that :math:`\rho_f|\Omega|\bar u + \sum_i(\rho_i - \rho_f)|S_i|V_i`
+        is conserved (a periodic suspension whose net weight is carried by the
+        mean pressure gradient).
+      collision_range: the range :math:`\varepsilon_c` of the collision force
+        (:mod:`jvortex.bodies.collisions`) in grid spacings (>= 1).
+      collision_stiffness: the coefficient :math:`c` of
+        :math:`\kappa_{ij} = c\,v_{ij}^2` (:func:`jvortex.bodies.collisions.level_set_collisions`).
+      stages: :class:`Stages`, builders that replace stages of the step (default: none replaced).
+    """
+
+    grid: Grid
+    kernel: str = "m4p"
+    scheme: str = "rk2"
+    remesh: str = "stencil"
+    max_shift: int = 2
+    poisson_order: int | None = None
+    poisson_sigma: float = 2.0
+    smoothing: float = 1.5
+    mask_shift: float = 1.0
+    penalization_iterations: int = 1
+    damping_width: int = 0
+    mean_flow: str = "fixed"
+    collision_range: float = 2.0
+    collision_stiffness: float = collisions.LEVEL_SET_STIFFNESS
+    stages: Stages = Stages()
+
+    def __post_init__(self):
+        if not isinstance(self.grid, Grid):
+            raise ValueError(f"grid={self.grid!r}: expected a jvortex.Grid")
+        get_kernel(self.kernel)
+        get_scheme(self.scheme)
+        if self.remesh not in METHODS:
+            raise ValueError(f"remesh={self.remesh!r}: allowed values are {METHODS}")
+        if isinstance(self.max_shift, bool) or int(self.max_shift) != self.max_shift or self.max_shift < 1:
+            raise ValueError(f"max_shift={self.max_shift!r}: must be an integer >= 1")
+        # builds (and so checks) the remesher for grid size vs kernel support
+        make_remesher(self.grid, self.kernel, self.remesh, self.max_shift)
+        if not (self.grid.all_periodic or self.grid.all_unbounded):
+            raise ValueError(f"grid.boundary={self.grid.boundary!r}: mixed periodic/unbounded axes are not "
+                             "supported by the velocity solver yet; use all 'periodic' or all 'unbounded'")
+        if self.grid.all_unbounded:
+            allowed = UNBOUNDED_ORDERS[self.grid.ndim]
+            if self.poisson_order is not None and self.poisson_order not in allowed:
+                raise ValueError(f"poisson_order={self.poisson_order!r}: allowed values in {self.grid.ndim}-D are "
+                                 f"{allowed} (or None for the highest)")
+            if not (self.poisson_sigma > 0 and math.isfinite(self.poisson_sigma)):
+                raise ValueError(f"poisson_sigma={self.poisson_sigma!r}: must be a positive number of grid spacings")
+        if not (math.isfinite(self.smoothing) and self.smoothing >= 1.0):
+            raise ValueError(f"smoothing={self.smoothing!r}: the smoothing half-width is in grid spacings and must be "
+                             ">= 1 (a width below the grid spacing does not resolve the body's edge)")
+        if not (math.isfinite(self.mask_shift) and 0.0 <= self.mask_shift <= 1.0):
+            raise ValueError(f"mask_shift={self.mask_shift!r}: must be in [0, 1] (in units of the smoothing width)")
+        if int(self.penalization_iterations) != self.penalization_iterations or self.penalization_iterations < 1:
+            raise ValueError(f"penalization_iterations={self.penalization_iterations!r}: must be an integer >= 1")
+        if int(self.damping_width) != self.damping_width:
+            raise ValueError(f"damping_width={self.damping_width!r}: must be an integer number of cells")
+        check_width(self.grid, self.damping_width)
+        if self.mean_flow not in MEAN_FLOWS:
+            raise ValueError(f"mean_flow={self.mean_flow!r}: allowed values are {MEAN_FLOWS}")
+        if self.mean_flow == "momentum" and not self.grid.all_periodic:
+            raise ValueError("mean_flow='momentum' needs a periodic grid (in an unbounded box the fluid at infinity "
+                             "takes the momentum)")
+        if not (math.isfinite(self.collision_range) and self.collision_range >= 1.0):
+            raise ValueError(f"collision_range={self.collision_range!r}: the collision range is in grid spacings and "
+                             "must be >= 1 (a range below the grid spacing is not resolved)")
+        if not (math.isfinite(self.collision_stiffness) and self.collision_stiffness > 0):
+            raise ValueError(f"collision_stiffness={self.collision_stiffness!r}: must be finite and > 0")
+        if not isinstance(self.stages, Stages):
+            raise ValueError(f"stages={self.stages!r}: expected a jvortex.Stages")
+
+    @property
+    def ndim(self) -> int:
+        """The space dimension of the grid."""
+        return self.grid.ndim
+
+    @property
+    def omega_shape(self) -> tuple[int, ...]:
+        """The shape of the vorticity: ``grid.shape`` in 2-D, ``(3, *grid.shape)`` in 3-D."""
+        return self.grid.shape if self.grid.ndim == 2 else (3,) + self.grid.shape
+
+
+def _pytree(cls):
+    fields = [f.name for f in dataclasses.fields(cls)]
+    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Params:
+    r"""Differentiable parameters (a pytree of arrays).
+
+    Attributes:
+      nu: kinematic viscosity (> 0).
+      dt: time step (> 0).
+      u_inf: free-stream velocity, shape ``(ndim,)``.
+      lam: penalization parameter :math:`\lambda` (> 0; ``None`` without bodies).
+      bodies: a tuple of :class:`~jvortex.bodies.motions.Body` (shapes and motions
+        are pytrees: their parameters are differentiable leaves; a
+        :class:`~jvortex.bodies.motions.Free` motion gives a free body's initial
+        conditions and density).
+      gravity: the acceleration of gravity ``(ndim,)`` acting on free bodies
+        (less buoyancy: :mod:`jvortex.bodies.coupling`).
+    """
+
+    nu: Any
+    dt: Any
+    u_inf: Any
+    lam: Any = None
+    bodies: tuple = ()
+    gravity: Any = None
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+#: the default penalization parameter with bodies: with the implicit update any :math:`\lambda\Delta t \gg 1`
+#: makes the velocity rigid inside the body
+DEFAULT_LAMBDA = 1e8
+
+
+def make_params(nu, dt, u_inf=None, *, ndim: int = 2, dtype=None, bodies=(), lam=None, gravity=None) -> Params:
+    r"""Build :class:`Params`, checking concrete values (traced ones are checked by the run:
+    :mod:`jvortex.solver.errors`).
+
+    ``lam`` defaults to :data:`DEFAULT_LAMBDA` (``1e8``) when there are
+    bodies: with the implicit update any :math:`\lambda\Delta t \gg 1` makes
+    the velocity rigid inside the body.
+
+    ``gravity`` (default zero) is the acceleration of gravity on free bodies.
+
+    Raises:
+      ValueError: for non-positive or non-finite ``nu``, ``dt`` or ``lam``, a
+        ``u_inf`` or ``gravity`` of the wrong length, ``bodies`` that are not
+        bodies, or a free body whose density is not finite and > 0.
+    """
+    dtype = dtype or jnp.result_type(float)
+    for name, v in (("nu", nu), ("dt", dt)):
+        if _is_concrete(v):
+            arr = np.asarray(v)
+            if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+                raise ValueError(f"{name}={v!r}: must be finite and > 0")
+    if u_inf is None:
+        u_inf = jnp.zeros(ndim, dtype)
+    u_inf = jnp.asarray(u_inf, dtype)
+    if u_inf.shape[-1:] != (ndim,):
+        raise ValueError(f"u_inf={u_inf!r}: expected shape ({ndim},)")
+    if _is_concrete(u_inf) and not np.all(np.isfinite(np.asarray(u_inf))):
+        raise ValueError(f"u_inf={u_inf!r}: must be finite")
+    bodies = tuple(bodies)
+    for i, b in enumerate(bodies):
+        if not isinstance(b, Body):
+            raise ValueError(f"bodies[{i}]={b!r}: expected a jvortex.Body")
+        if is_free(b) and _is_concrete(b.motion.density):
+            rho = np.asarray(b.motion.density, dtype=float)
+            if not (np.all(np.isfinite(rho)) and np.all(rho > 0)):
+                raise ValueError(f"bodies[{i}].motion.density={b.motion.density!r}: the density ratio rho_s/rho_f "
+                                 "must be finite and > 0 (it fixes the mass, which must be positive)")
+    gravity = jnp.zeros(ndim, dtype) if gravity is None else jnp.asarray(gravity, dtype)
+    if gravity.shape != (ndim,):
+        raise ValueError(f"gravity={gravity!r}: expected shape ({ndim},)")
+    if _is_concrete(gravity) and not np.all(np.isfinite(np.asarray(gravity))):
+        raise ValueError(f"gravity={gravity!r}: must be finite")
+    if bodies and lam is None:
+        lam = DEFAULT_LAMBDA
+    if lam is not None:
+        if _is_concrete(lam):
+            arr = np.asarray(lam)
+            if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+                raise ValueError(f"lam={lam!r}: the penalization parameter must be finite and > 0")
+        lam = jnp.asarray(lam, dtype)
+    return Params(jnp.asarray(nu, dtype), jnp.asarray(dt, dtype), u_inf, lam, bodies, gravity)
+
+
+@dataclasses.dataclass(frozen=True)
+class Operators:
+    r"""The grid operators of a configuration, built once by :func:`make_operators` (no arrays inside,
+    except an optional explicit ``green``: a traced argument of the compiled program).
+
+    Attributes:
+      config: the :class:`Config`.
+      velocity: the :class:`~jvortex.core.poisson.VelocitySolver` (:math:`u = \nabla\times(-\Delta)^{-1}\omega`).
+      remesher: the :class:`~jvortex.core.remesh.Remesher`.
+      diffusion: the :class:`~jvortex.core.operators.Diffusion` (``diffusion(omega, nu_dt)``).
+      gradient: ``gradient(f)`` (spectral on periodic grids, 4th-order differences otherwise).
+      gradient_fd: ``gradient(f)`` by 4th-order differences on any grid (cheap; error messages).
+      curl: the 4th-order finite-difference curl (penalization corrections).
+      body_fields: ``fields(bodies, state_poses, t, dtype)`` (:func:`~jvortex.bodies.fields.make_body_fields`).
+      penalize: the penalization update (:func:`~jvortex.bodies.penalization.make_penalization`).
+      green: the unbounded kernel's transform to use (``None``: the cached constant of the velocity solver).
+    """
+
+    config: Any
+    velocity: VelocitySolver
+    remesher: Remesher
+    diffusion: Diffusion
+    gradient: Callable
+    gradient_fd: Callable
+    curl: Callable
+    body_fields: Callable
+    penalize: Callable
+    green: Any = None
+
+    def solve(self, omega, u_inf=None):
+        r"""The velocity :math:`u = U_\infty + \nabla\times(-\Delta)^{-1}\omega` on the grid (``u_inf=None``: without :math:`U_\infty`)."""
+        u = self.velocity(omega, self.green)
+        if u_inf is None:
+            return u
+        nd = self.config.ndim
+        return u + jnp.asarray(u_inf).astype(u.dtype).reshape((nd,) + (1,) * nd)
+
+    def with_constants(self, consts) -> "Operators":
+        """These operators with the constants ``consts`` (:func:`constants`) as traced arguments."""
+        if consts is None:
+            return self
+        return dataclasses.replace(self, green=consts.get("green"))
+
+
+def make_operators(config: Config, consts=None) -> Operators:
+    """The :class:`Operators` of ``config``; ``consts`` (from :func:`constants`, e.g. traced arguments of a
+    compiled step) replace the cached constants. Safe inside ``jit``/``grad``/``vmap``."""
+    return operators(config).with_constants(consts)
+
+
+@functools.lru_cache(maxsize=64)
+def operators(config: Config) -> Operators:
+    """The :class:`Operators` of ``config``, cached per configuration. They hold no arrays (constants are
+    generated in the program or handed over per dtype by :func:`constants`), so one cache serves float32
+    and float64 runs alike."""
+    grid = config.grid
+    return Operators(
+        config=config,
+        velocity=make_velocity_solver(grid, config.poisson_order, config.poisson_sigma),
+        remesher=make_remesher(grid, config.kernel, config.remesh, config.max_shift),
+        diffusion=make_diffusion(grid),
+        gradient=make_gradient(grid),
+        gradient_fd=make_gradient(grid, method="fd"),
+        curl=make_curl(grid),
+        body_fields=make_body_fields(grid, config.smoothing, config.mask_shift),
+        penalize=make_penalization(grid),
+    )
+
+
+def constants(config: Config, dtype) -> dict:
+    """The large constants of ``config``'s step in ``dtype`` (cached per dtype): ``{"green": ...}``, the
+    free-space kernel transform, on unbounded grids; ``{}`` on periodic grids, whose wavenumbers are
+    generated in the program. Pass them into a compiled step (:func:`make_operators`) instead of
+    letting the trace bake them in."""
+    green = operators(config).velocity.constants(dtype)
+    return {} if green is None else {"green": green}

@@ -1,0 +1,386 @@
+r"""The stages of one step, each built once from the static configuration.
+
+A builder ``make_*_stage(config, ops)`` (``ops``: the configuration's
+:class:`~jvortex.solver.config.Operators`) returns a pure function of explicit pytrees;
+:func:`jvortex.solver.step.make_step` composes them in the order of the seed's algorithm
+(Coquerelle & Cottet 2008; Cottet & Koumoutsakos 2000):
+
+==============  =====================================================================================
+stage           what it does
+==============  =====================================================================================
+body_fields     each body's level set, mask, rigid velocity at the poses of :math:`t^n`, once
+                (:mod:`jvortex.bodies.fields`)
+collisions      the level-set collision accelerations of the free bodies (:mod:`jvortex.bodies.collisions`)
+free_bodies     the free bodies' new velocities: rigid projection of the flow, gravity and buoyancy,
+                collisions (:mod:`jvortex.bodies.coupling`)
+penalization    :math:`\omega \leftarrow \omega + \nabla\times(u_\lambda - u)` and the forces
+                (:mod:`jvortex.bodies.penalization`)
+diffusion       half a step of :math:`\partial_t\omega = \nu\Delta\omega` (twice: Strang splitting)
+transport       particles born on the nodes, carried by Runge-Kutta (every stage remeshes them and solves
+                the velocity on the grid), stretched in 3-D, remeshed; records failures
+forcing         an optional extra stage (none by default)
+outflow         damping of the vorticity leaving an unbounded box (:mod:`jvortex.bodies.outflow`)
+motion          free bodies move rigidly over the step; prescribed ones are read at :math:`t^{n+1}`;
+                the exact clock advances
+==============  =====================================================================================
+
+Any of them is replaced through ``Config(stages=Stages(name=builder))``
+(:class:`~jvortex.solver.config.Stages`) with a builder of the same signature.
+
+**Spectra.** On periodic grids a stage that transforms :math:`\omega` hands the transform on
+(``spectrum``: ``rfftn`` of ``state.omega``), so the next stage does not transform again: the
+diffusion's :math:`\hat\omega` is the first velocity solve's input, and the closing half-diffusion's
+is the next step's. With ``spectrum`` given a stage may receive ``state.omega = None`` (inside
+:func:`~jvortex.solver.simulate.make_simulate`, which keeps the field only where it is saved).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from jvortex.bodies import collisions as col
+from jvortex.bodies.coupling import mass_properties, project, update_velocity
+from jvortex.bodies.fields import BodyFields, grid_period
+from jvortex.bodies.levelset import heaviside
+from jvortex.bodies.motions import is_free, poses as motion_poses
+from jvortex.bodies.outflow import damping_factor
+from jvortex.bodies.pose import HIGHEST
+from jvortex.core import spectral
+from jvortex.core.diagnostics import impulse
+from jvortex.core.grid import node_coordinates
+from jvortex.core.transport import rk_transport
+from jvortex.solver import errors
+from jvortex.solver.config import Config, Operators, Params
+from jvortex.solver.state import State, advance_clock
+
+__all__ = [
+    "Contacts",
+    "make_body_fields_stage",
+    "make_collision_stage",
+    "make_free_body_stage",
+    "make_penalization_stage",
+    "make_diffusion_stage",
+    "make_transport_stage",
+    "make_outflow_stage",
+    "make_motion_stage",
+    "free_stream",
+]
+
+
+def _pytree(cls):
+    fields = [f.name for f in dataclasses.fields(cls)]
+    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
+
+
+@_pytree
+@dataclasses.dataclass(frozen=True)
+class Contacts:
+    """What the collision stage gives the free-body update: accelerations ``acc`` ``(n, d)`` and
+    ``ang_acc`` (2-D ``(n,)``), and the collision stiffness ``kappa`` ``(n, n)``."""
+
+    acc: Any
+    ang_acc: Any
+    kappa: Any
+
+
+def free_stream(state: State, params: Params):
+    r"""The velocity at infinity seen by the step: :math:`U_\infty` plus the box-mean drift."""
+    return params.u_inf.astype(state.drift.dtype) + state.drift
+
+
+def _grid_axes(config):
+    return tuple(range(-config.ndim, 0))
+
+
+# --------------------------------------------------------------------------- bodies
+def make_body_fields_stage(config: Config, ops: Operators):
+    r"""``fields(state, params) -> BodyFields | None``: every body's :math:`\phi`, :math:`\chi`,
+    :math:`\bar u` at the poses of :math:`t^n` (free bodies from ``state.poses``), computed once per step."""
+
+    def fields(state: State, params: Params):
+        if not params.bodies:
+            return None
+        return ops.body_fields(tuple(params.bodies), state.poses, state.t, state.omega.dtype)
+
+    return fields
+
+
+def make_collision_stage(config: Config, ops: Operators):
+    r"""``collide(state, params, fields) -> Contacts``: the collision accelerations of the free bodies
+    from the level sets (seed eqs. 20-22, :func:`jvortex.bodies.collisions.level_set_collisions`)."""
+    grid = config.grid
+    period = grid_period(grid)
+
+    def collide(state: State, params: Params, fields: BodyFields) -> Contacts:
+        bodies = tuple(params.bodies)
+        n, nd = len(bodies), grid.ndim
+        dtype = state.omega.dtype
+        if n < 2:
+            return Contacts(jnp.zeros((n, nd), dtype), jnp.zeros(n, dtype), state.kappa)
+        free = tuple(is_free(b) for b in bodies)
+        rho = [b.motion.density if f else None for b, f in zip(bodies, free)]
+        g = jnp.zeros(nd, dtype) if params.gravity is None else params.gravity.astype(dtype)
+        acc, ang, kappa = col.level_set_collisions(
+            list(fields.phi), free, state.poses, state.kappa, node_coordinates(grid, dtype), grid.cell_volume,
+            grid.h, period, config.collision_range * grid.h, config.collision_stiffness,
+            config.smoothing * grid.h, rho, g)
+        return Contacts(acc.astype(dtype), ang.astype(dtype), kappa)
+
+    return collide
+
+
+def make_free_body_stage(config: Config, ops: Operators):
+    r"""``update(state, params, fields, u, contacts) -> (state, fields)``: the free bodies' velocities for
+    this step (:mod:`jvortex.bodies.coupling`).
+
+    The projection weight is each body's share of the penalization,
+    :math:`w_i = \lambda\Delta t\chi_i/(1 + \lambda\Delta t\sum\chi)`, so the fluid's force on the body is
+    the penalization's momentum exchange; then gravity less buoyancy and the collision
+    accelerations (``contacts``). Returns the state with the new velocities, the free bodies'
+    forces and torques from their momentum balance, the drift (``mean_flow="momentum"``) and the
+    collision stiffness, and ``fields`` with the free bodies' rigid velocities updated (the poses
+    themselves do not move within the step's start).
+    """
+    grid = config.grid
+    nd = grid.ndim
+    eps = config.smoothing * grid.h
+    vol = grid.cell_volume
+    box_volume = float(math.prod(grid.length))
+
+    def update(state: State, params: Params, fields: BodyFields, u, contacts: Contacts):
+        dtype = u.dtype
+        bodies = tuple(params.bodies)
+        dt = params.dt.astype(dtype)
+        g = jnp.zeros(nd, dtype) if params.gravity is None else params.gravity.astype(dtype)
+        ldt = params.lam.astype(dtype) * dt
+        den = 1 + ldt * jnp.sum(fields.chi, axis=0)
+        P = state.poses
+        V, W = P.velocity, P.angular_velocity
+        Vn, Wn, F, T = [], [], [], []
+        drift = state.drift
+        for i, b in enumerate(bodies):
+            if not is_free(b):
+                Vn.append(V[i]), Wn.append(W[i]), F.append(state.forces[i]), T.append(state.torques[i])
+                continue
+            r = fields.r[i].astype(dtype)
+            weight = ldt * fields.chi[i] / den
+            Vp, Wp = project(u, weight, r, vol)
+            rho = jnp.asarray(b.motion.density).astype(dtype)
+            w_old = W[i]
+            v, w = update_velocity(V[i], w_old, Vp, Wp if nd == 2 else 0.0 * w_old, rho, g, dt, contacts.acc[i],
+                                   contacts.ang_acc[i] if nd == 2 else None)
+            v, w = v.astype(dtype), jnp.asarray(w).astype(dtype)
+            area, polar = mass_properties(heaviside(fields.phi[i], eps), r, vol)
+            # the fluid's force on the body: its momentum balance less gravity, buoyancy and collisions (rho_f = 1)
+            F.append(rho * area * ((v - V[i]) / dt - contacts.acc[i]) - (rho - 1) * area * g)
+            T.append(rho * polar * ((w - w_old) / dt - contacts.ang_acc[i]) if nd == 2 else jnp.zeros(3, dtype))
+            if config.mean_flow == "momentum":
+                # the box takes -(rho - 1)|S| dV with the area |S| = int H of the body's mass, so that
+                # int u + sum (rho_i - 1)|S_i| V_i is conserved. (The projection weight's area int w counts the
+                # nodes inside the body and jumps by whole cells as the body crosses the grid.)
+                drift = drift - (rho - 1) * area * (v - V[i]) / box_volume
+            Vn.append(v), Wn.append(w)
+        new = dataclasses.replace(P, velocity=jnp.stack(Vn).astype(dtype), angular_velocity=jnp.stack(Wn).astype(dtype))
+        # the free bodies' rigid velocities at their new velocities (same poses)
+        ubar = []
+        for i, b in enumerate(bodies):
+            ubar.append(new[i].rigid_velocity_at(fields.r[i].astype(dtype)) if is_free(b) else fields.ubar[i])
+        fields = dataclasses.replace(fields, poses=dataclasses.replace(fields.poses, velocity=new.velocity,
+                                                                       angular_velocity=new.angular_velocity),
+                                     ubar=jnp.stack(ubar).astype(dtype))
+        state = dataclasses.replace(state, poses=new, forces=jnp.stack(F).astype(dtype),
+                                    torques=jnp.stack(T).astype(dtype), drift=drift.astype(dtype),
+                                    kappa=contacts.kappa)
+        return state, fields
+
+    return update
+
+
+def make_penalization_stage(config: Config, ops: Operators):
+    r"""``penalize(state, params, fields, u) -> state``: ``config.penalization_iterations`` implicit
+    Brinkman updates :math:`\omega \leftarrow \omega + \nabla\times(u_\lambda - u)` at the poses of
+    :math:`t^n` (Coquerelle & Cottet 2008), the velocity solved again before every update but the first
+    (``u``, with :math:`U_\infty`). Sets the forces and torques (summed over the updates, the inertia
+    terms counted once); free bodies keep those of their momentum balance (the free-body stage)."""
+    k_max = config.penalization_iterations
+
+    def penalize(state: State, params: Params, fields: BodyFields, u):
+        bodies = tuple(params.bodies)
+        if params.lam is None:
+            raise ValueError("params.lam is None but params.bodies is not empty: build Params with make_params(..., "
+                             "bodies=..., lam=...)")
+        free = jnp.asarray([is_free(b) for b in bodies])
+        omega = state.omega
+        dtype = omega.dtype
+        dt = params.dt.astype(dtype)
+        forces = torques = None
+        for k in range(k_max):
+            if k:
+                u = ops.solve(omega, free_stream(state, params))
+            d_omega, f, m = ops.penalize(u, fields, params.lam, dt, inertia=k == 0)
+            forces, torques = (f, m) if k == 0 else (forces + f, torques + m)
+            omega = omega + d_omega
+        forces = jnp.where(free[:, None], state.forces, forces)
+        torques = jnp.where(free.reshape((-1,) + (1,) * (torques.ndim - 1)), state.torques, torques)
+        return dataclasses.replace(state, omega=omega, forces=forces, torques=torques)
+
+    return penalize
+
+
+# --------------------------------------------------------------------------- the flow
+def make_diffusion_stage(config: Config, ops: Operators):
+    r"""``diffuse(state, params, spectrum) -> (state, spectrum)``: half a step,
+    :math:`\omega \leftarrow e^{\nu\Delta t\Delta/2}\omega` (:class:`~jvortex.core.operators.Diffusion`).
+
+    On periodic grids the exact factor multiplies the transform (``spectrum``, or a new one when it
+    is ``None``) and the diffused transform is returned with the field; on unbounded axes explicit
+    finite differences (``spectrum`` is then ``None``).
+    """
+    grid = config.grid
+    periodic = grid.all_periodic
+
+    def diffuse(state: State, params: Params, spectrum):
+        half = params.nu * params.dt / 2
+        if periodic:
+            wh = spectral.rfft(grid, state.omega) if spectrum is None else spectrum
+            wh = ops.diffusion.spectral(wh, half)
+            dtype = state.omega.dtype if state.omega is not None else wh.real.dtype
+            return dataclasses.replace(state, omega=spectral.irfft(grid, wh, dtype)), wh
+        return dataclasses.replace(state, omega=ops.diffusion(state.omega, half.astype(state.omega.dtype))), None
+
+    return diffuse
+
+
+def make_transport_stage(config: Config, ops: Operators):
+    r"""``transport(state, params, spectrum) -> state``: the particles of one step.
+
+    Particles are born on every node with the node's vorticity and moved by the Runge-Kutta scheme
+    ``config.scheme`` (:func:`jvortex.core.transport.rk_transport`); every stage remeshes them,
+    solves :math:`u = U_\infty + \nabla\times(-\Delta)^{-1}\omega` on the grid and interpolates it back
+    (time-consistent stages, Cottet & Koumoutsakos 2000 ch. 7), in 3-D with the stretching
+    :math:`(\omega\cdot\nabla)u` (:math:`\nabla u` from :math:`\hat u` on periodic grids). The first
+    stage's velocity comes from ``spectrum`` when given. A stage's remesh weights are computed once
+    and shared by its remesh, interpolation and overflow check. Records the first failure in
+    ``state.failure`` (:mod:`jvortex.solver.errors`): a stencil overflow, or non-finite positions or
+    vorticity (then the vorticity is made NaN rather than dropped).
+    """
+    grid = config.grid
+    nd = grid.ndim
+    rm = ops.remesher
+    periodic = grid.all_periodic
+    expand = (nd,) + (1,) * nd
+
+    def velocity_and_stretch(omega, U, wh=None):
+        if periodic:
+            wh = spectral.rfft(grid, omega) if wh is None else wh
+            uh = ops.velocity.transform(wh)
+            u = spectral.irfft(grid, uh, omega.dtype)
+            g = spectral.gradient(grid, uh, omega.dtype) if nd == 3 else None
+        else:
+            u = ops.solve(omega)
+            g = ops.gradient(u) if nd == 3 else None
+        stretch = None
+        if nd == 3:  # g[i, j] = d_j u_i of the induced velocity (U_inf has none)
+            stretch = jnp.einsum("j...,ij...->i...", omega, g, precision=HIGHEST)
+        return u + U.astype(omega.dtype).reshape(expand), stretch
+
+    def transport(state: State, params: Params, spectrum):
+        omega = state.omega
+        dtype = omega.dtype
+        dt = params.dt.astype(dtype)
+        U = free_stream(state, params)
+        flags = []
+
+        def rates(disp, q):
+            w = rm.weights(disp, dtype)
+            flags.append(rm.overflow(disp, w))
+            u, s = velocity_and_stretch(rm.remesh(q, disp, w), U)
+            return rm.interpolate(u, disp, w), (None if s is None else rm.interpolate(s, disp, w))
+
+        first = velocity_and_stretch(omega, U, spectrum)
+        disp, q = rk_transport(rates, omega, dt, config.scheme, first)
+        w = rm.weights(disp, dtype)
+        flags.append(rm.overflow(disp, w))
+        new = rm.remesh(q, disp, w)
+        finite = jnp.isfinite(jnp.sum(disp)) & jnp.isfinite(jnp.sum(new))
+        # non-finite positions would be dropped silently by index-based remeshing: propagate them
+        new = jnp.where(finite, new, jnp.nan)
+        overflow = jnp.any(jnp.stack(flags))
+        code = jnp.where(finite, jnp.where(overflow, errors.OVERFLOW, errors.OK), errors.NONFINITE).astype(jnp.int32)
+        u1 = first[0]
+        failure = errors.record(state.failure, code, state.step + 1, state.t,
+                                lambda: dt * jnp.max(jnp.abs(ops.gradient_fd(u1))))
+        return dataclasses.replace(state, omega=new, failure=failure)
+
+    return transport
+
+
+def make_outflow_stage(config: Config, ops: Operators):
+    r"""``damp(state, params) -> state``: :math:`\omega \leftarrow (1 - s^2)\omega` in the outflow band
+    (:mod:`jvortex.bodies.outflow`; identity without one); the impulse removed goes to
+    ``state.impulse_sink``."""
+    grid = config.grid
+    width = config.damping_width
+
+    def damp(state: State, params: Params):
+        if not width:
+            return state
+        omega = state.omega
+        factor = damping_factor(grid, width, omega.dtype)
+        damped = omega * factor
+        sink = state.impulse_sink + impulse(grid, omega - damped)
+        return dataclasses.replace(state, omega=damped, impulse_sink=sink)
+
+    return damp
+
+
+def make_motion_stage(config: Config, ops: Operators):
+    r"""``advance(state, params) -> state``: free bodies move rigidly over the step
+    (:math:`X \mathrel{+}= \Delta t V`, the orientation by :meth:`~jvortex.bodies.pose.Pose.advance`),
+    prescribed ones are read at :math:`t^{n+1}`; the exact clock advances
+    (:func:`~jvortex.solver.state.advance_clock`) and the step count."""
+    nd = config.ndim
+
+    def advance(state: State, params: Params):
+        dtype = state.clock.t0.dtype
+        dt = params.dt.astype(dtype)
+        clock, t_new = advance_clock(state.clock, state.t, dt)
+        bodies = tuple(params.bodies)
+        p = state.poses
+        if bodies:
+            moved = p.advance(dt)
+            now = motion_poses(bodies, t_new, dtype, ndim=nd)
+            pick = jnp.asarray([is_free(b) for b in bodies])
+            p = jax.tree_util.tree_map(lambda a, b: jnp.where(pick.reshape((-1,) + (1,) * (a.ndim - 1)), a, b),
+                                       moved, now)
+        return dataclasses.replace(state, t=t_new, step=state.step + 1, poses=p, clock=clock)
+
+    return advance
+
+
+DEFAULTS = {
+    "body_fields": make_body_fields_stage,
+    "collisions": make_collision_stage,
+    "free_bodies": make_free_body_stage,
+    "penalization": make_penalization_stage,
+    "diffusion": make_diffusion_stage,
+    "transport": make_transport_stage,
+    "forcing": None,
+    "outflow": make_outflow_stage,
+    "motion": make_motion_stage,
+}
+
+
+def build(config: Config, ops: Operators) -> dict:
+    """Every stage of ``config`` built: the default's or the one its :class:`~jvortex.solver.config.Stages` names."""
+    out = {}
+    for name, default in DEFAULTS.items():
+        builder = getattr(config.stages, name) or default
+        out[name] = None if builder is None else builder(config, ops)
+    return out
+

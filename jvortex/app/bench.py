@@ -56,6 +56,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import platform
+import re
 import time
 from typing import Callable
 
@@ -114,6 +115,68 @@ def _grid(n):
 
 
 # ----------------------------------------------------------------- step-cost
+_FFT = re.compile(r"=\s*c(?:64|128)\[([0-9,]*)\][^ ]*\s+fft\(|=\s*f(?:32|64)\[([0-9,]*)\][^ ]*\s+fft\(")
+_FFT_LEN = re.compile(r"fft_length=\{([0-9,]+)\}")
+_COMP = re.compile(r"^(?:ENTRY )?%?([\w.-]+) .*\{$")
+_CALLS = re.compile(r"(?:body|condition|to_apply|calls|true_computation|false_computation)=%?([\w.-]+)|"
+                    r"branch_computations=\{([^}]*)\}")
+
+
+def _hlo_ffts(text: str) -> dict:
+    """``{computation: [scalar FFTs of each fft instruction ...]}`` and the call graph of compiled HLO text.
+
+    A transform of a ``(b, n0, n1)`` array over its last two axes counts ``b`` scalar FFTs."""
+    comps, calls, cur = {}, {}, None
+    for line in text.splitlines():
+        m = _COMP.match(line.strip()) if not line.startswith(" ") else None
+        if m:
+            cur = m.group(1)
+            comps[cur], calls[cur] = [], set()
+            continue
+        if cur is None:
+            continue
+        if " fft(" in line:
+            dims = next(g for g in _FFT.search(line).groups() if g is not None)
+            shape = [int(d) for d in dims.split(",") if d]
+            k = len(_FFT_LEN.search(line).group(1).split(","))
+            comps[cur].append(int(np.prod(shape[:-k])) if len(shape) > k else 1)
+        for a, b in _CALLS.findall(line):
+            for name in ([a] if a else [x.strip().lstrip("%") for x in b.split(",")]):
+                calls[cur].add(name)
+    return {"ffts": comps, "calls": calls}
+
+
+def _count_under(h: dict, root: str) -> int:
+    seen, todo, total = set(), [root], 0
+    while todo:
+        c = todo.pop()
+        if c in seen or c not in h["ffts"]:
+            continue
+        seen.add(c)
+        total += sum(h["ffts"][c])
+        todo.extend(h["calls"][c])
+    return total
+
+
+def fft_counts(n: int = 64, kernel: str = "m4p") -> dict:
+    """Real FFTs (scalar transforms) of a 2-D periodic RK2 step, counted in the compiled programs:
+    ``step`` (one jitted ``make_step``) and ``rollout_step`` (the loop body of ``make_simulate``)."""
+    grid = _grid(n)
+    cfg = solver.Config(grid, kernel=kernel)
+    w = jnp.asarray(dturb.initial_vorticity(n), jnp.float32)
+    state = solver.init_state(cfg, w)
+    params = solver.make_params(NU, 0.01, dtype=jnp.float32)
+    step_text = jax.jit(solver.make_step(cfg)).lower(state, params).compile().as_text()
+    h = _hlo_ffts(step_text)
+    entry = [c for c in h["ffts"] if c.startswith("main")] or list(h["ffts"])
+    step = sum(_count_under(h, c) for c in entry[:1])
+    roll_text = jax.jit(solver.make_simulate(cfg, 4, save_fields=False)).lower(state, params).compile().as_text()
+    hr = _hlo_ffts(roll_text)
+    bodies = set(re.findall(r"while\(.*body=%?([\w.-]+)", roll_text))
+    per = max((_count_under(hr, b) for b in bodies), default=0)
+    return {"n": n, "kernel": kernel, "step": step, "rollout_step": per}
+
+
 def step_cost(quick: bool = False) -> dict:
     sizes = (128, 256) if quick else (256, 512, 1024)
     reps = _repeats(quick)

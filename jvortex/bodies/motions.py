@@ -295,7 +295,7 @@ def current_pose(body: Body, state_poses: Pose, i: int, t) -> Pose:
     body's from its motion (:func:`body_pose`)."""
     if is_free(body):
         return state_poses[i]
-    return jax.tree_util.tree_map(lambda a, ref: jnp.asarray(a).astype(ref.dtype), body_pose(body, t), state_poses[i])
+    return body_pose(body, t, jnp.shape(state_poses.position)[-1] if jnp.size(state_poses.position) else None)
 
 
 def at(body: Body, state_poses: Pose, i: int, t) -> Body:

@@ -135,7 +135,7 @@ class Diffusion:
         return jnp.exp(-jnp.asarray(nu_dt, dtype) * spectral.k_squared(self.grid, dtype))
 
     def spectral(self, wh, nu_dt):
-        """The diffused transform :math:`e^{-\nu\Delta t|k|^2}\hat\omega` (all-periodic grids)."""
+        r"""The diffused transform :math:`e^{-\nu\Delta t|k|^2}\hat\omega` (all-periodic grids)."""
         return wh * self.factor(nu_dt, wh.real.dtype)
 
     def __call__(self, omega, nu_dt):

@@ -40,6 +40,7 @@ from __future__ import annotations
 import functools
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.special import erf
@@ -180,4 +181,5 @@ def _green_hat(grid: Grid, order: int, sigma: float) -> np.ndarray:
 @functools.lru_cache(maxsize=16)
 def _green_hat_device(grid: Grid, order: int, sigma: float, dtype: str):
     cdt = jnp.result_type(jnp.dtype(dtype), jnp.complex64)
-    return jnp.asarray(_green_hat(grid, order, sigma).astype(cdt))
+    with jax.ensure_compile_time_eval():  # a concrete device array even when first asked for inside a trace
+        return jnp.asarray(_green_hat(grid, order, sigma).astype(cdt))

@@ -147,7 +147,7 @@ class _Raiser:
             if code.size > 1:
                 msg += f" [ensemble member {i} of {code.size}]"
             raise SimulationError(msg)
-        return np.zeros((), np.int32)
+        return np.zeros(code.shape, np.int32)  # batched under vmap (vmap_method="broadcast_all")
 
 
 def _tie(tree, token):

@@ -207,8 +207,9 @@ def make_simulate(config: Config, n_steps: int, save_every: int | None = None, *
         fused = periodic and not params.bodies and config.stages.diffusion is None
         state = check_run_start(config, state, params)
         top = make_block(len(sizes) - 1, fused)
+        # on periodic grids the carry holds the transform of the field (a step returns it for the next one)
         c = (dataclasses.replace(state, omega=None) if fused else state,
-             spectral.rfft(grid, state.omega) if fused else None)
+             spectral.rfft(grid, state.omega) if periodic else None)
         c, (hist, saves) = top(c, params, state.step)
         final = dataclasses.replace(c[0], omega=field(c))
         traj = Trajectory(saves["t"], saves["omega"], saves["diagnostics"], hist)

@@ -78,13 +78,14 @@ of one batched result.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvortex.solver import Config, Params, State, make_simulate
+from jvortex.solver import Config, Params, State, errors, make_simulate
 
 __all__ = [
     "stack",
@@ -448,4 +449,14 @@ def make_ensemble(config: Config, n_steps: int, save_every: int | None = None, *
         sharded = jax.shard_map(mapped, mesh=mesh, in_specs=specs, out_specs=jax.P(axis_name), check_vma=False)
         return sharded(states, params)
 
-    return jax.jit(run) if jit else run
+    if not jit:
+        return run
+    jitted = jax.jit(run)
+
+    @functools.wraps(run)
+    def call(states, params):
+        with errors.reraise():  # a failing member raises SimulationError naming it (jvortex.solver.errors)
+            return jax.block_until_ready(jitted(states, params))
+
+    call.lower = jitted.lower
+    return call

@@ -61,15 +61,15 @@ def test_layout(dkt_run):
         np.testing.assert_array_equal(f["grid/x"][...], grid.axes()[0])
     data = io.load(str(path))
     np.testing.assert_array_equal(data["omega"][-1], np.asarray(state.omega))  # back in jvortex's (x, y) order
-    np.testing.assert_array_equal(data["series"]["position"][-1], np.asarray(state.kinematics.position))
+    np.testing.assert_array_equal(data["series"]["position"][-1], np.asarray(state.poses.position))
     assert data["series"]["force"].shape == (s.n_steps, 3, 2)
-    assert data["bodies"][1]["angle"].shape == (s.n_steps,)
+    assert data["bodies"][1]["orientation"].shape == (s.n_steps,)
     assert data["velocity"].shape == (n_saves, 2, nx, ny)
     assert data["attrs"]["run"]["case"] == "dkt"
     # the stored velocity is the Biot-Savart velocity of the stored vorticity, plus the free stream
     from jvortex.solver import operators
 
-    u = np.asarray(operators(s.config)[0](data["omega"][-1])) + np.asarray(s.params.u_inf)[:, None, None]
+    u = np.asarray(operators(s.config).velocity(data["omega"][-1])) + np.asarray(s.params.u_inf)[:, None, None]
     np.testing.assert_allclose(data["velocity"][-1], u, rtol=1e-5, atol=1e-5 * np.abs(u).max())
 
 

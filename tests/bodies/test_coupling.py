@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import jvortex as jv
-from jvortex.bodies import shapes
+from jvortex.bodies import motions, shapes
+from jvortex.core import diagnostics
 from jvortex.bodies.motions import Body, Fixed, Free
 from jvortex.bodies.coupling import project, update_velocity
 
@@ -52,8 +53,8 @@ def test_neutral_disk_in_a_uniform_stream_moves_with_it():
     params = jv.make_params(0.01, 0.02, (1.0, 0.5), bodies=[_free((2.0, 2.0))])
     states = _run(config, np.zeros(grid.shape), params, 20)
     for s in states[1:]:
-        np.testing.assert_allclose(s.kinematics.velocity[0], [1.0, 0.5], atol=1e-9)
-    np.testing.assert_allclose(states[-1].kinematics.position[0], [2.0 + 0.4, 2.0 + 0.2], atol=1e-9)
+        np.testing.assert_allclose(s.poses.velocity[0], [1.0, 0.5], atol=1e-9)
+    np.testing.assert_allclose(states[-1].poses.position[0], [2.0 + 0.4, 2.0 + 0.2], atol=1e-9)
     assert float(jnp.max(jnp.abs(states[-1].omega))) < 1e-9  # nothing to correct: no vorticity is made
 
 
@@ -62,7 +63,7 @@ def test_heavy_disk_catches_up_with_the_stream():
     config = jv.Config(grid)
     params = jv.make_params(0.05, 0.02, (1.0, 0.0), bodies=[_free((2.0, 2.0), density=1.5)])
     states = _run(config, np.zeros(grid.shape), params, 300)
-    v = np.array([float(s.kinematics.velocity[0, 0]) for s in states[1:]])
+    v = np.array([float(s.poses.velocity[0, 0]) for s in states[1:]])
     assert v[0] == pytest.approx(2 / 3)  # released at rest, it gets (rho_f/rho_s) of the stream at once
     assert np.all(np.diff(v) > -1e-6)  # then approaches it monotonically, crossing the periodic edge twice
     assert 1 - v[-1] < 0.5 * (1 - v[20])
@@ -78,9 +79,9 @@ def test_neutral_disk_co_rotates_in_solid_body_rotation():
     config = jv.Config(grid)
     params = jv.make_params(1e-3, 0.02, bodies=[_free((0.0, 0.0), radius=0.6)])
     states = _run(config, omega, params, 20)
-    w = np.array([float(s.kinematics.angular_velocity[0]) for s in states[1:]])
+    w = np.array([float(s.poses.angular_velocity[0]) for s in states[1:]])
     np.testing.assert_allclose(w, 0.5 * omega0, rtol=1e-3)
-    assert float(jnp.max(jnp.abs(states[-1].kinematics.position[0]))) < 1e-6
+    assert float(jnp.max(jnp.abs(states[-1].poses.position[0]))) < 1e-6
 
 
 def _released_acceleration(density, n):
@@ -89,7 +90,7 @@ def _released_acceleration(density, n):
     g, dt, steps = 1.0, 2e-3, 10
     params = jv.make_params(1e-3, dt, bodies=[_free((0.0, 0.0), radius=0.5, density=density)], gravity=(0.0, -g))
     states = _run(config, np.zeros(grid.shape), params, steps)
-    v = np.array([-float(s.kinematics.velocity[0, 1]) for s in states[1:]])
+    v = np.array([-float(s.poses.velocity[0, 1]) for s in states[1:]])
     # the first step has no added mass yet (the fluid reacts at the next one); that error decays as ((1 - 1/rho)/2)^n
     return (v[-1] - v[4]) / ((steps - 5) * dt)
 
@@ -137,7 +138,7 @@ def _momentum_errors(dt, t_end=1.0, n=96):
     u = velocity(omega)
     bodies = []
     for X, R, rho in [((2.0, 3.0), 0.5, 2.0), ((4.2, 2.5), 0.4, 0.8)]:
-        r = jv.bodies.displacement(x, jnp.asarray(X), grid.length)
+        r = motions.displacement(x, jnp.asarray(X), grid.length)
         chi = jv.levelset.heaviside(R - jnp.linalg.norm(r, axis=-1) - eps, eps)
         V, W = project(u, chi, r, grid.cell_volume)
         bodies.append(Body(shapes.Circle(R), Free(jnp.asarray(X), velocity=V, angular_velocity=W, density=rho)))
@@ -150,10 +151,10 @@ def _momentum_errors(dt, t_end=1.0, n=96):
         fluid = u.sum(axis=(1, 2)) * grid.cell_volume
         one_fluid, rigid, scale = fluid.copy(), fluid.copy(), 0.0
         for i, b in enumerate(params.bodies):
-            phi = jv.bodies.level_set(jv.bodies.at(b, s.kinematics, i, s.t), x, s.t, grid.length)
+            phi = motions.level_set(motions.at(b, s.poses, i, s.t), x, s.t, grid.length)
             chi = np.asarray(jv.levelset.heaviside(phi, eps))
             area = chi.sum() * grid.cell_volume
-            V = np.asarray(s.kinematics.velocity[i])
+            V = np.asarray(s.poses.velocity[i])
             rho = b.motion.density
             one_fluid += (rho - 1) * area * V
             rigid += rho * area * V - (chi * u).sum(axis=(1, 2)) * grid.cell_volume
@@ -161,14 +162,14 @@ def _momentum_errors(dt, t_end=1.0, n=96):
         return one_fluid, rigid, scale
 
     p1, p2, scale = momentum(state)
-    v0 = np.asarray(state.kinematics.velocity)
+    v0 = np.asarray(state.poses.velocity)
     e1, e2 = [], []
     for _ in range(int(round(t_end / dt))):
         state = step(state, params)
         q1, q2, _ = momentum(state)
         e1.append(np.linalg.norm(q1 - p1) / scale)
         e2.append(np.linalg.norm(q2 - p2) / scale)
-    assert np.abs(np.asarray(state.kinematics.velocity) - v0).max() > 0.1  # momentum did move between bodies and fluid
+    assert np.abs(np.asarray(state.poses.velocity) - v0).max() > 0.1  # momentum did move between bodies and fluid
     return max(e1), max(e2)
 
 
@@ -196,7 +197,7 @@ def test_gradient_of_settling_distance_wrt_density():
         params = jv.make_params(0.05, 0.01, bodies=[_free((0.0, 0.0), radius=0.6, density=rho)], gravity=(0.0, -1.0))
         state = jv.init_state(config, jnp.zeros(grid.shape), bodies=params.bodies)
         state, _ = jv.make_simulate(config, n)(state, params)
-        return -state.kinematics.position[0, 1]
+        return -state.poses.position[0, 1]
 
     f = jax.jit(distance)
     rho = 1.5
@@ -244,9 +245,9 @@ def test_walls_and_mixed_bodies_run_together():
     states = _run(config, np.zeros(grid.shape), params, 10)
     s = states[-1]
     assert bool(jnp.all(jnp.isfinite(s.omega)))
-    assert float(s.kinematics.velocity[2, 1]) < 0  # the free disc falls
-    np.testing.assert_allclose(s.kinematics.position[:2], [[2.0, 2.0], [1.0, 1.0]])
-    assert float(s.kinematics.angle[1]) == pytest.approx(0.2, rel=1e-6)
+    assert float(s.poses.velocity[2, 1]) < 0  # the free disc falls
+    np.testing.assert_allclose(s.poses.position[:2], [[2.0, 2.0], [1.0, 1.0]])
+    assert float(s.poses.orientation[1]) == pytest.approx(0.2, rel=1e-6)
 
 
 def _head_on(x_left, n_steps=60, n=96):
@@ -311,7 +312,7 @@ def test_light_disc_rises_and_stays_finite():
     grid = jv.Grid((96, 96), (-3, -3), (3, 3), "unbounded")
     params = jv.make_params(1e-2, 2e-3, bodies=[_free((0.0, -1.0), radius=0.5, density=0.5)], gravity=(0.0, -1.0))
     states = _run(jv.Config(grid), np.zeros(grid.shape), params, 60)
-    v = np.array([float(s.kinematics.velocity[0, 1]) for s in states[1:]])
+    v = np.array([float(s.poses.velocity[0, 1]) for s in states[1:]])
     assert np.all(np.isfinite(v)) and np.all(v[5:] > 0)
     a = (v[-1] - v[-11]) / (10 * 2e-3)
     assert 0.2 < a < 1 / 3 * 1.05  # the added-mass value 1/3 g, less the growing drag

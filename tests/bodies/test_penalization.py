@@ -7,7 +7,23 @@ import pytest
 
 import jvortex as jv
 from jvortex import solver
+from jvortex.bodies import motions
+from jvortex.bodies.fields import make_body_fields
 from jvortex.bodies.shapes import Circle
+from jvortex.core import diagnostics
+
+
+def penalizer(grid, smoothing=1.5, shift=1.0):
+    """``pen(u, bodies, t, lam, dt)``: one penalization update of prescribed bodies at time t (their fields
+    from jvortex.bodies.fields, as the step computes them)."""
+    fields = make_body_fields(grid, smoothing, shift)
+    pen = jv.make_penalization(grid)
+
+    def apply(u, bodies, t, lam, dt):
+        f = fields(tuple(bodies), motions.poses(tuple(bodies), t, u.dtype, ndim=grid.ndim), t, u.dtype)
+        return pen(u, f, lam, dt)
+
+    return apply
 
 
 def _grid(n=64, m=48, h=1 / 16):
@@ -27,7 +43,7 @@ def _slip_after_update(h, iterations):
     cfg = jv.Config(grid)
     p = jv.make_params(0.01, 0.01, bodies=(body,), lam=1e6)
     st = solver.enforce_bodies(cfg, jv.init_state(cfg, jnp.zeros(grid.shape), bodies=p.bodies), p, iterations)
-    u = np.asarray(solver.operators(cfg)[0](st.omega))
+    u = np.asarray(solver.operators(cfg).velocity(st.omega))
     deep = _inside(grid, 0.2)
     return max(float(np.max(np.abs(u[k][deep] - float(V[k])))) for k in range(2)) / float(jnp.linalg.norm(V))
 
@@ -63,7 +79,7 @@ def test_penalization_adds_no_circulation_and_its_impulse_is_the_force():
     """The curl of a compactly supported field has zero circulation, and its impulse
     change is -F dt exactly (2-D: I(curl v) = int v)."""
     grid = _grid()
-    pen = jv.make_penalization(grid, 1.5)
+    pen = penalizer(grid, 1.5)
     body = jv.Body(Circle(jnp.asarray(0.5)), jv.Fixed(jnp.array([0.1, -0.05])))
     rng = np.random.default_rng(3)
     u = jnp.asarray(rng.normal(size=(2,) + grid.shape)) + jnp.array([1.0, 0.0])[:, None, None]
@@ -86,7 +102,7 @@ def test_step_forces_match_vortical_impulse():
     h = traj.history
     t = np.asarray(h["t"])
     I = np.asarray(h["impulse"])
-    I0 = np.asarray(jv.diagnostics.impulse(grid, st.omega))
+    I0 = np.asarray(diagnostics.impulse(grid, st.omega))
     tm, f_imp = jv.impulse_force(np.concatenate([[0.0], t]), np.concatenate([I0[None], I]))
     f_pen = np.asarray(h["force"])[:, 0, 0]
     # the penalization force of step n (at t^n) drives the impulse change of that step
@@ -101,7 +117,7 @@ def test_outflow_damping_records_removed_impulse():
     p = jv.make_params(0.001, 0.01)
     st = jv.init_state(cfg, jnp.asarray(w))
     new = jax.jit(jv.make_step(cfg))(st, p)
-    I = lambda s: np.asarray(jv.diagnostics.impulse(grid, s.omega))  # noqa: E731
+    I = lambda s: np.asarray(diagnostics.impulse(grid, s.omega))  # noqa: E731
     assert float(jnp.sum(jnp.abs(new.omega))) < float(jnp.sum(jnp.abs(st.omega)))
     np.testing.assert_allclose(I(new) + np.asarray(new.impulse_sink), I(st), rtol=1e-6, atol=1e-9)
 
@@ -166,7 +182,7 @@ def test_mask_is_accurate_in_float32_tail():
 
 def test_moving_body_force_is_the_same_in_float32_and_float64():
     grid = _grid()
-    pen = jv.make_penalization(grid, 1.5)
+    pen = penalizer(grid, 1.5)
     body = jv.Body(Circle(jnp.asarray(0.5)), jv.Oscillating(jnp.zeros(2), jnp.array([0.4, 0.0]), 0.5))
     rng = np.random.default_rng(1)
     u = 0.3 * rng.normal(size=(2,) + grid.shape)
@@ -181,14 +197,14 @@ def test_interior_inertia_of_an_off_centre_rotating_body():
     """Fluid moving rigidly with the body (no slip): the force is the rate of change of the
     interior momentum, here the centripetal -Omega^2 m for a mask centroid off the axis."""
     grid = _grid(96, 96)
-    pen = jv.make_penalization(grid, 1.5)
+    pen = penalizer(grid, 1.5)
     Om = 1.3
     shape = jv.shapes.Transformed(Circle(jnp.asarray(0.4)), jnp.array([0.6, 0.0]))
     body = jv.Body(shape, jv.Rotating(jnp.array([1.0, 1.5]), Om, 0.0))
     x = jnp.stack([jnp.asarray(m) for m in grid.mesh()], axis=-1)
-    u = jv.bodies.rigid_velocity(body, x, 0.0)
+    u = motions.rigid_velocity(body, x, 0.0)
     _, F, M = pen(u, (body,), jnp.asarray(0.0), jnp.asarray(1e8), jnp.asarray(0.01))
-    chi = jv.levelset.heaviside(jv.bodies.level_set(body, x, 0.0) - 1.5 * grid.h, 1.5 * grid.h)
+    chi = jv.levelset.heaviside(motions.level_set(body, x, 0.0) - 1.5 * grid.h, 1.5 * grid.h)
     m = np.array([float(jnp.sum(chi * (x[..., k] - [1.0, 1.5][k]))) for k in range(2)]) * grid.h**2
     assert np.linalg.norm(m) > 0.1
     np.testing.assert_allclose(np.asarray(F[0]), -Om**2 * m, rtol=1e-6, atol=1e-9)
@@ -206,7 +222,7 @@ def test_oscillating_body_force_matches_impulse_budget():
     h = traj.history
     t = np.asarray(h["t"])
     _, f_imp = jv.impulse_force(np.concatenate([[0.0], t]), np.concatenate([np.zeros((1, 2)), np.asarray(h["impulse"])]))
-    a = np.array([float(jv.bodies.acceleration(body, tn)[0][0]) for tn in t - 0.02])
+    a = np.array([float(motions.acceleration(body, tn)[0][0]) for tn in t - 0.02])
     area = np.pi * 0.5**2
     f_pen = np.asarray(h["force"])[:, 0, 0]
     np.testing.assert_allclose(f_pen[5:], f_imp[5:, 0] + area * a[5:], rtol=0.05, atol=0.02 * np.abs(f_pen).max())

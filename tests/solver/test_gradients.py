@@ -182,7 +182,7 @@ def scene_b():
     def f(p):
         params = jv.make_params(0.01, DT_B, bodies=(_body_b(p["radius"], p["density"]),), gravity=p["gravity"])
         state, _ = jax.lax.scan(lambda s, _: (step(s, params), None), state0, None, length=N_STEPS)
-        k = state.kinematics
+        k = state.poses
         return jnp.concatenate([k.position[0], k.velocity[0], k.angle, k.angular_velocity])
 
     directions = {"circle radius": _unit(theta, "radius"), "density": _unit(theta, "density"),

@@ -25,7 +25,6 @@ from jvortex.bodies.fields import grid_period
 from jvortex.bodies.levelset import heaviside
 from jvortex.bodies.motions import is_free, poses
 from jvortex.bodies.pose import Pose, displacement
-from jvortex.core.grid import node_coordinates
 from jvortex.solver import errors
 from jvortex.solver.config import Config
 

@@ -7,7 +7,6 @@ import pytest
 
 import jvortex as jv
 from jvortex.bodies import motions, shapes
-from jvortex.core import diagnostics
 from jvortex.bodies.motions import Body, Fixed, Free
 from jvortex.bodies.coupling import project, update_velocity
 

@@ -3,7 +3,6 @@ and how many transforms a step costs."""
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest

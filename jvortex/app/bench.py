@@ -11,9 +11,11 @@ sample, so that the load of a shared machine affects both alike.
 ``step-cost`` -- one full jvortex step (``make_step``, default ``Config``:
 RK2, stencil remeshing, ``max_shift=2``; periodic 2-D, the decaying-turbulence
 field, ``dt`` from ``stable_dt``) against one ``rfft2`` + ``irfft2`` pair on the
-same grid. Rows::
+same grid, and the step inside a rollout (``make_simulate``), with the real FFTs
+counted in the compiled programs (:func:`fft_counts`). Rows::
 
     {"n", "kernel", "fft_pair_ms", "step_ms", "ratio" (step / fft pair, goal <= 6),
+     "ffts_step" (9), "rollout_step_ms", "rollout_ratio", "ffts_rollout_step" (7),
      "velocity_ms", "diffusion_ms", "remesh_ms", "interpolate_ms" (one call each;
      interpolate: both velocity components), "components_ms" (the step's calls:
      2 diffusions + 2 velocity solves + 2 remeshes + 1 interpolation)}
@@ -55,6 +57,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import platform
 import re
 import time
@@ -177,6 +180,10 @@ def fft_counts(n: int = 64, kernel: str = "m4p") -> dict:
     return {"n": n, "kernel": kernel, "step": step, "rollout_step": per}
 
 
+#: steps of the rollout whose per-step cost ``step-cost`` reports beside the single step
+ROLLOUT = 20
+
+
 def step_cost(quick: bool = False) -> dict:
     sizes = (128, 256) if quick else (256, 512, 1024)
     reps = _repeats(quick)
@@ -194,26 +201,34 @@ def step_cost(quick: bool = False) -> dict:
             params = solver.make_params(NU, dt)
             state = solver.init_state(cfg, w)
             step = jax.jit(solver.make_step(cfg))
+            roll = jax.jit(solver.make_simulate(cfg, ROLLOUT, save_fields=False))
             rm = make_remesher(grid, kernel, cfg.remesh, cfg.max_shift)
             remesh, interp = jax.jit(rm.remesh), jax.jit(rm.interpolate)
             disp = dt * u
             nudt = jnp.asarray(NU * dt / 2, w.dtype)
             t = _interleaved({
-                "fft": lambda: fft(w), "step": lambda: step(state, params),
+                "fft": lambda: fft(w), "step": lambda: step(state, params), "rollout": lambda: roll(state, params),
                 "velocity": lambda: velocity(w), "diffusion": lambda: diffuse(w, nudt),
                 "remesh": lambda: remesh(w, disp), "interpolate": lambda: interp(u, disp),
             }, reps)
             ms = {k: 1e3 * v for k, v in t.items()}
+            counts = fft_counts(n, kernel)
             rows.append({
                 "n": n, "kernel": kernel, "fft_pair_ms": ms["fft"], "step_ms": ms["step"],
-                "ratio": ms["step"] / ms["fft"], "velocity_ms": ms["velocity"], "diffusion_ms": ms["diffusion"],
+                "ratio": ms["step"] / ms["fft"], "ffts_step": counts["step"],
+                "rollout_step_ms": ms["rollout"] / ROLLOUT, "rollout_ratio": ms["rollout"] / ROLLOUT / ms["fft"],
+                "ffts_rollout_step": counts["rollout_step"],
+                "velocity_ms": ms["velocity"], "diffusion_ms": ms["diffusion"],
                 "remesh_ms": ms["remesh"], "interpolate_ms": ms["interpolate"],
                 "components_ms": 2 * ms["diffusion"] + 2 * ms["velocity"] + 2 * ms["remesh"] + ms["interpolate"],
             })
     return {
         "name": "step-cost", "device": _device(), "repeats": reps, "rows": rows,
         "notes": ("One jitted make_step (default Config: RK2, stencil, max_shift=2) / one jitted rfft2+irfft2 "
-                  "pair, same grid, interleaved samples; goal ratio <= 6. Components are separately jitted calls "
+                  "pair, same grid, interleaved samples; goal ratio <= 6. rollout_*: per step of a jitted "
+                  f"{ROLLOUT}-step make_simulate (one diagnostics evaluation at its end included), which keeps the "
+                  "vorticity's transform between steps; ffts_*: scalar real FFTs counted in the compiled programs "
+                  "(step: 9; in a rollout: 7). Components are separately jitted calls "
                   "(float32): an RK2 step makes 2 diffusions (2 FFT pairs), 2 velocity solves (1 rfft + 2 irfft "
                   "each), 2 remeshes and 1 two-component interpolation, so ~5 FFT pairs are spent in "
                   "the spectral parts alone."),
@@ -730,6 +745,95 @@ def grad_cost(quick: bool = False, horizons=None) -> dict:
     }
 
 
+# ----------------------------------------------------------------- constants
+def _compile_stats(fn, *args) -> dict:
+    """Lowering + compile time, HLO text size and serialized executable size of ``jax.jit(fn)(*args)``."""
+    from jax.experimental import serialize_executable
+
+    t0 = time.perf_counter()
+    lowered = jax.jit(fn).lower(*args)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    blob = serialize_executable.serialize(compiled)[0]
+    return {"lower_s": t1 - t0, "compile_s": t2 - t1, "hlo_chars": len(lowered.as_text()), "executable_bytes": len(blob)}
+
+
+def constants_cost(quick: bool = False) -> dict:
+    """Compile time and executable size of one unbounded step with its free-space kernel transform closed over
+    (baked into the program, as before) or passed as an argument (as ``simulate`` and the runner do now)."""
+    n = 128 if quick else 512
+    h = 1.0 / 32
+    grid = Grid((n, n), -n * h / 2, n * h / 2, "unbounded")
+    cfg = solver.Config(grid)
+    X, Y = grid.mesh()
+    w = jnp.asarray(np.exp(-(X**2 + Y**2) / 0.1), jnp.float32)
+    state = solver.init_state(cfg, w)
+    params = solver.make_params(NU, 0.01, dtype=jnp.float32)
+    consts = solver.constants(cfg, jnp.float32)
+    rows = []
+    for how in ("closed over", "argument"):
+        jax.clear_caches()
+        if how == "closed over":
+            st = _compile_stats(solver.make_step(cfg), state, params)
+        else:
+            st = _compile_stats(lambda s, p, c: solver.make_step(cfg, c)(s, p), state, params, consts)
+        rows.append({"n": n, "constants": how, **st})
+    green = int(np.prod(consts["green"].shape)) * consts["green"].dtype.itemsize
+    return {"name": "constants", "device": _device(), "repeats": 1, "rows": rows, "green_bytes": green,
+            "notes": ("One jitted make_step on an unbounded grid (float32). The free-space kernel transform "
+                      f"({green / 2**20:.1f} MiB of complex64) is either a constant of the program or an argument. "
+                      "Times are one compilation each (after jax.clear_caches), noisy on a shared machine.")}
+
+
+# ----------------------------------------------------------------- runner
+def runner_overhead(quick: bool = False) -> dict:
+    """Wall time of ``jvortex run``'s loop (``run_setup`` writing the HDF5 run file) over the pure compute time of
+    the same chunks (chained on the device, no host work), on the README's main job (``cylinder-impulsive``)."""
+    import tempfile
+
+    from jvortex.app import io
+    from jvortex.app.cases import get_case
+    from jvortex.app.runner import _chunk_fn, chunking, output_spec, run_setup
+
+    case = get_case("cylinder-impulsive")
+    s = case.setup(case.params({}))
+    if quick:
+        s.n_steps = 4 * s.save_every
+    every, n_chunks = chunking(s)
+    chunk = _chunk_fn(s.config, every)
+    consts = solver.constants(s.config, s.state.omega.dtype)
+
+    def compute():
+        state = s.state
+        for _ in range(n_chunks):
+            state, traj, _, status = chunk(state, s.params, consts)
+        return jax.block_until_ready((state, traj, status))
+
+    tmp = tempfile.mkdtemp(prefix="jvortex-bench-runner-")
+
+    def loop(overlap):
+        def run():
+            path = os.path.join(tmp, f"run-{time.perf_counter_ns()}.h5")
+            with io.RunWriter(path, s.config.grid, output_spec(s), {"case": case.name}) as w:
+                run_setup(s, w, progress=False, overlap=overlap)
+            os.remove(path)
+            return jnp.zeros(())
+        return run
+
+    reps = _repeats(quick)
+    t = _interleaved({"compute": compute, "runner": loop(True), "blocking": loop(False)}, reps, min_sample_s=0.0)
+    return {
+        "name": "runner", "device": _device(), "repeats": reps,
+        "rows": [{"case": case.name, "grid": list(s.config.grid.shape), "steps": n_chunks * every, "chunks": n_chunks,
+                  "compute_s": t["compute"], "runner_s": t["runner"], "blocking_s": t["blocking"],
+                  "ratio": t["runner"] / t["compute"], "blocking_ratio": t["blocking"] / t["compute"]}],
+        "notes": ("run_setup with a RunWriter (HDF5, gzip snapshots, XDMF after every chunk) over the same chunks "
+                  "chained on the device with no host work; goal ratio <= 1.05. 'blocking' is the loop that waits "
+                  "for each chunk and writes it before dispatching the next (overlap=False)."),
+    }
+
+
 BENCHMARKS: dict[str, Callable[[bool], dict]] = {
     "step-cost": step_cost,
     "remesh": remesh_cost,
@@ -739,4 +843,6 @@ BENCHMARKS: dict[str, Callable[[bool], dict]] = {
     "ensemble": ensemble,
     "grad-cost": grad_cost,
     "grad-memory": grad_memory,
+    "runner": runner_overhead,
+    "constants": constants_cost,
 }

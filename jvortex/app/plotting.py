@@ -51,21 +51,27 @@ def vorticity_image(ax, grid, omega, title=None, vmax=None):
     return im
 
 
-def body_outlines(ax, grid, bodies, t, color="k"):
-    """Draw the zero level set of each body at time ``t`` (2-D)."""
+def body_outlines(ax, grid, bodies, t, color="k", fill="0.85"):
+    r"""Draw each body at time ``t`` (2-D): its interior (:math:`\phi > 0`) filled with ``fill`` (``None``: not
+    filled) and its zero level set.
+
+    Penalization keeps the vorticity inside the bodies (it must: the circulation budget), and that
+    interior field, a sheet of opposite sign just inside the surface, would show as speckle at the
+    body's edge; the fill covers it, so the picture shows the flow."""
     if grid.ndim != 2 or not bodies:
         return
     import jax.numpy as jnp
 
-    from jvortex.bodies.motions import level_set
-
     from jvortex.bodies.fields import grid_period
+    from jvortex.bodies.motions import level_set
 
     x = jnp.asarray(np.stack(grid.mesh(), axis=-1))
     X, Y = grid.mesh()
     for b in bodies:
         phi = np.asarray(level_set(b, x, t, grid_period(grid)))
-        ax.contour(X, Y, phi, levels=[0.0], colors=color, linewidths=1.0)
+        if fill is not None:
+            ax.contourf(X, Y, phi, levels=[0.0, np.inf], colors=[fill], zorder=2)
+        ax.contour(X, Y, phi, levels=[0.0], colors=color, linewidths=1.0, zorder=3)
 
 
 def plot_vorticity(grid, omega, path, title=None, bodies=(), t=0.0, vmax=None, xlim=None, ylim=None):

@@ -1,20 +1,26 @@
-"""Host-side driver: run a :class:`~jvortex.app.cases.base.Setup` in jitted chunks.
+"""Host-side driver: run a :class:`~jvortex.app.cases.base.Setup` in jitted chunks, keeping the device busy.
 
-Between chunks (``save_every`` steps, one ``lax.scan``) the driver appends the
-snapshot, the per-step series and the state to the HDF5 run file
-(:class:`~jvortex.app.io.RunWriter`, crash-safe), updates the progress bar (time,
-steps per second, ETA, the drag coefficient and the Lagrangian CFL number),
-and checks the run: a non-finite field or a stencil overflow stops it with a
-:class:`SimulationError` that names the step, the time and the Lagrangian CFL
-number. What was written before stays in the file, and a run resumed from
-its last complete chunk (``start=``) reproduces the uninterrupted run bit for
-bit, because it makes the same jitted calls on the same state.
+A chunk is ``save_every`` steps and one snapshot (one compiled ``make_simulate`` with the
+configuration's constants as arguments), and it also checks itself: whether the run failed (a
+stencil overflow or non-finite values, :mod:`jvortex.solver.errors`) or its Lagrangian CFL number
+went past ``max_lcfl`` comes out of the compiled chunk as a few scalars. The loop dispatches chunk
+:math:`k+1` before it looks at chunk :math:`k`, and chunk :math:`k`'s rows go to the HDF5 run file
+(:class:`~jvortex.app.io.RunWriter`, crash-safe) from a background thread, so the device computes
+while the host writes (``jvortex bench runner`` measures wall time over pure compute time).
+
+A failed chunk stops the run with a :class:`SimulationError` that names the step, the time and the
+Lagrangian CFL number (the chunk is replayed step by step from its start to find them). Everything
+written before stays in the file: pending writes are finished before the error (or an interrupt)
+propagates. A run resumed from its last complete chunk (``start=``) reproduces the uninterrupted
+run bit for bit, because it makes the same jitted calls on the same state.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+import queue
+import threading
 import time
 
 import jax
@@ -23,13 +29,12 @@ import numpy as np
 
 from jvortex.core.diagnostics import make_diagnostics
 from jvortex.app.io import BODY_SERIES, state_leaf_name
-from jvortex.solver import make_simulate, make_step, operators
+from jvortex.solver import EDGE_LAYERS, MIN_POINTS_ACROSS, constants, errors, make_simulate, make_step, operators
 
-__all__ = ["SimulationError", "run_setup", "output_spec", "chunk_rows", "chunking"]
+__all__ = ["SimulationError", "run_setup", "output_spec", "chunk_rows", "chunking", "BackgroundWriter"]
 
-
-class SimulationError(RuntimeError):
-    """A run that cannot go on (non-finite values, stencil overflow)."""
+#: a run that cannot go on (non-finite values, stencil overflow): the solver's error
+SimulationError = errors.SimulationError
 
 
 def _first_bad_step(config, state, params, n, max_lcfl):
@@ -58,12 +63,18 @@ def _diffusion_number(config, params):
 
 
 def _raise(config, params, start, every, max_lcfl, end_state):
+    kept = "Snapshots up to the last completed chunk were kept."
+    code = int(end_state.failure.code)
+    if code in (errors.UNRESOLVED, errors.AT_EDGE):  # a check of the initial bodies: the record says it all
+        n_unb = sum(not p for p in config.grid.periodic)
+        raise SimulationError(errors.describe(end_state.failure, max_shift=config.max_shift, unbounded_axes=n_unb,
+                                              h=config.grid.h, min_across=MIN_POINTS_ACROSS,
+                                              edge_layers=EDGE_LAYERS) + f". {kept}")
     bad = _first_bad_step(config, start, params, every, max_lcfl)
     if bad is None:  # the chunk's end state is bad but no single step was: report the chunk end
         bad = (int(end_state.step), float(end_state.t), float("nan"), bool(jnp.all(jnp.isfinite(end_state.omega))),
                bool(end_state.overflow))
     k, t, lcfl, finite, overflow = bad
-    kept = "Snapshots up to the last completed chunk were kept."
     if overflow:
         raise SimulationError(
             f"particles moved further than max_shift={config.max_shift} cells at step {k} (t = {t:.6g}, "
@@ -88,23 +99,96 @@ def chunking(setup, max_steps: int | None = None) -> tuple[int, int]:
     return every, n_steps // every
 
 
-def _chunk_fn(config, every):
-    """One chunk: ``every`` steps and one snapshot, jitted (cached per configuration and precision)."""
-    return _chunk_fn_cached(config, every, bool(jax.config.jax_enable_x64))
+def _chunk_fn(config, every, velocity=False):
+    """One chunk, jitted: ``chunk(state, params, consts, max_lcfl) -> (state, traj, velocity rows, status)``.
+
+    ``status`` holds what the host needs to decide whether to go on: ``failed`` (the state's failure
+    record), ``finite`` (of the end field) and ``lcfl`` (the Lagrangian CFL number at the chunk's end).
+    Cached per configuration and precision, so runs of one configuration in a process (a resume, a
+    notebook, the tests) compile it once."""
+    return _chunk_fn_cached(config, every, bool(velocity), bool(jax.config.jax_enable_x64))
 
 
 @functools.lru_cache(maxsize=16)
-def _chunk_fn_cached(config, every, x64):
-    """One chunk: ``every`` steps and one snapshot, jitted; cached per (Config, every), so runs of one
-    configuration in a process (a resume, a notebook, the tests) compile it once."""
-    return jax.jit(make_simulate(config, every, every, save_fields=True))
+def _chunk_fn_cached(config, every, velocity, x64):
+    def chunk(state, params, consts):
+        run = make_simulate(config, every, every, save_fields=True, on_failure="flag", consts=consts)
+        state, traj = run(state, params)
+        vel = None
+        if velocity:
+            vel = _velocity_rows(config, traj.omega, params.u_inf, consts)
+        status = {"failed": state.failed, "finite": jnp.all(jnp.isfinite(state.omega)),
+                  "lcfl": traj.diagnostics["lagrangian_cfl"][-1]}
+        return state, traj, vel, status
+
+    return jax.jit(chunk)
 
 
-def chunk_rows(config, state, traj, velocity_fn=None, u_inf=None) -> dict:
-    """The run-file rows of one chunk (``Trajectory`` of ``every`` steps, one snapshot, the end state)."""
+def _velocity_rows(config, omega, u_inf, consts=None):
+    r"""The velocity of each snapshot ``(k, ...)``, with :math:`U_\infty`."""
+    ops = operators(config).with_constants(consts)
+    u = jax.vmap(lambda w: ops.solve(w))(omega)
+    return u + jnp.reshape(u_inf, (1, -1) + (1,) * config.grid.ndim).astype(u.dtype)
+
+
+class BackgroundWriter:
+    """Writes chunks to a :class:`~jvortex.app.io.RunWriter` from a thread, in order.
+
+    ``submit(config, state, traj, vel, u_inf)`` queues one chunk (its device arrays are copied to the
+    host and written by the thread, while the next chunk computes); ``close()`` finishes every queued
+    write and re-raises a write error. At most ``depth`` chunks wait, so memory stays bounded.
+    """
+
+    def __init__(self, writer, depth: int = 2):
+        self.writer = writer
+        self.q = queue.Queue(maxsize=depth)
+        self.error = None
+        self.thread = threading.Thread(target=self._work, name="jvortex-writer", daemon=True)
+        self.thread.start()
+
+    def _work(self):
+        while True:
+            item = self.q.get()
+            try:
+                if item is None:
+                    return
+                if self.error is None:
+                    self.writer.append(chunk_rows(*item))
+            except BaseException as e:  # noqa: BLE001 - kept and re-raised in the main thread
+                self.error = e
+            finally:
+                self.q.task_done()
+
+    def submit(self, config, state, traj, vel=None, u_inf=None):
+        """Queue one chunk's rows (blocks while ``depth`` chunks already wait)."""
+        if self.error is not None:
+            raise self.error
+        self.q.put((config, state, traj, vel, u_inf))
+
+    def close_quietly(self):
+        """Finish every queued write and stop the thread, keeping a write error to itself (a run that is
+        already stopping with another error)."""
+        try:
+            self.close()
+        except BaseException:  # noqa: BLE001 - the error that stopped the run is the one to report
+            pass
+
+    def close(self):
+        """Finish every queued write, stop the thread; re-raise the first write error."""
+        if self.thread.is_alive():
+            self.q.put(None)
+            self.thread.join()
+        if self.error is not None:
+            err, self.error = self.error, None
+            raise err
+
+
+def chunk_rows(config, state, traj, velocity=None, u_inf=None) -> dict:
+    """The run-file rows of one chunk (``Trajectory`` of ``every`` steps, one snapshot, the end state;
+    ``velocity``: the snapshots' velocity, or a function ``(omega, u_inf) -> velocity``)."""
     rows = {"t": np.asarray(traj.t, "f8"), "step": np.asarray([int(state.step)], "i8"), "omega": np.asarray(traj.omega)}
-    if velocity_fn is not None:
-        rows["velocity"] = np.asarray(velocity_fn(traj.omega, u_inf))
+    if velocity is not None:
+        rows["velocity"] = np.asarray(velocity(traj.omega, u_inf) if callable(velocity) else velocity)
     for k, v in traj.diagnostics.items():
         rows[f"diagnostics/{k}"] = np.asarray(v)
     hist = traj.history
@@ -122,33 +206,16 @@ def chunk_rows(config, state, traj, velocity_fn=None, u_inf=None) -> dict:
     return rows
 
 
-def _velocity_fn(config):
-    return _velocity_fn_cached(config, bool(jax.config.jax_enable_x64))
-
-
-@functools.lru_cache(maxsize=16)
-def _velocity_fn_cached(config, x64):
-    velocity = operators(config).velocity
-
-    def f(omega, u_inf):  # omega: (k, ...) snapshots
-        u = jax.vmap(velocity)(omega)
-        return u + jnp.reshape(u_inf, (1, -1) + (1,) * config.grid.ndim)
-
-    return jax.jit(f)
-
-
 def output_spec(setup, velocity: bool = False, max_steps: int | None = None) -> dict:
     """``{dataset: (row shape, dtype)}`` of the run file of ``setup`` (no computation: ``jax.eval_shape``)."""
     every, _ = chunking(setup, max_steps)
     state, traj = jax.eval_shape(make_simulate(setup.config, every, every, save_fields=True), setup.state,
                                  setup.params)
-    vel = _velocity_fn(setup.config) if velocity else None
     zeros = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), (state, traj))
-    if vel is not None:
-        vshape = jax.eval_shape(vel, traj.omega, setup.params.u_inf)
-        vel_rows = lambda o, u: np.zeros(vshape.shape, vshape.dtype)  # noqa: E731
-    else:
-        vel_rows = None
+    vel_rows = None
+    if velocity:
+        vshape = jax.eval_shape(lambda w, u: _velocity_rows(setup.config, w, u), traj.omega, setup.params.u_inf)
+        vel_rows = np.zeros(vshape.shape, vshape.dtype)
     rows = chunk_rows(setup.config, zeros[0], zeros[1], vel_rows, None)
     return {k: (v.shape[1:], v.dtype) for k, v in rows.items()}
 
@@ -165,7 +232,7 @@ def _live(setup, traj, diags):
 
 
 def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", max_steps: int | None = None,
-              max_lcfl: float = 10.0, start=None, velocity: bool = False):
+              max_lcfl: float = 10.0, start=None, velocity: bool = False, overlap: bool = True):
     """Run ``setup`` to its end; return ``(final_state, history)``.
 
     ``history`` is a dict of numpy arrays (``t`` and each diagnostic) over
@@ -174,7 +241,8 @@ def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", 
     :class:`~jvortex.app.io.RunWriter` made with :func:`output_spec`) receives
     every chunk as soon as it is computed. ``start`` is the state to go on
     from (a resumed run: the state after the writer's last complete chunk);
-    the run still ends at ``setup.n_steps``.
+    the run still ends at ``setup.n_steps``. ``overlap=False`` runs the plain blocking loop instead
+    (compute a chunk, wait, write it, then dispatch the next), for comparison (``jvortex bench runner``).
 
     Raises:
       SimulationError: when the vorticity becomes non-finite, the Lagrangian
@@ -191,31 +259,46 @@ def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", 
     if done % every or done < 0 or done > every * n_chunks:
         raise ValueError(f"start: its step {int(state.step)} is not a chunk boundary of this run "
                          f"(chunks of {every} steps from step {int(setup.state.step)})")
-    chunk = _chunk_fn(config, every)
-    vel = _velocity_fn(config) if velocity else None
+    chunk = _chunk_fn(config, every, velocity)
+    consts = constants(config, state.omega.dtype)
     history = {"t": []}
     series = []
     bar = tqdm(total=every * n_chunks, initial=done, desc=desc, unit="step", disable=not progress,
                dynamic_ncols=True)
+    background = BackgroundWriter(writer) if (writer is not None and overlap) else None
     t0 = time.perf_counter()
     try:
-        for _ in range(done // every, n_chunks):
+        first = done // every
+        pending = chunk(state, params, consts) if first < n_chunks else None
+        for k in range(first, n_chunks):
             prev = state
-            state, traj = chunk(state, params)
-            jax.block_until_ready(state.omega)
-            finite = bool(jnp.all(jnp.isfinite(state.omega)))
-            lcfl_end = float(traj.diagnostics["lagrangian_cfl"][-1])
-            if not finite or bool(state.overflow) or not lcfl_end <= max_lcfl:
+            state, traj, vel, status = pending
+            # the next chunk is dispatched before this one is looked at: the device never waits on the host
+            pending = chunk(state, params, consts) if (overlap and k + 1 < n_chunks) else None
+            status = jax.device_get(status)
+            if bool(status["failed"]) or not bool(status["finite"]) or not float(status["lcfl"]) <= max_lcfl:
+                pending = None
                 _raise(config, params, prev, every, max_lcfl, state)
-            diags = {k: np.asarray(v) for k, v in traj.diagnostics.items()}
+            diags = {kk: np.asarray(v) for kk, v in traj.diagnostics.items()}
             history["t"].append(np.asarray(traj.t))
-            for k, v in diags.items():
-                history.setdefault(k, []).append(v)
-            series.append({k: np.asarray(v) for k, v in traj.history.items()})
-            if writer is not None:
+            for kk, v in diags.items():
+                history.setdefault(kk, []).append(v)
+            series.append({kk: np.asarray(v) for kk, v in traj.history.items()})
+            if background is not None:
+                background.submit(config, state, traj, vel, params.u_inf)
+            elif writer is not None:
                 writer.append(chunk_rows(config, state, traj, vel, params.u_inf))
+            if not overlap and k + 1 < n_chunks:
+                pending = chunk(state, params, consts)
             bar.set_postfix(_live(setup, traj, diags), refresh=False)
             bar.update(every)
+    except BaseException:
+        if background is not None:  # every chunk computed before the stop is written before it propagates
+            background.close_quietly()
+        raise
+    else:
+        if background is not None:
+            background.close()
     finally:
         bar.close()
     history = {k: np.concatenate(v) if v else np.zeros((0,)) for k, v in history.items()}

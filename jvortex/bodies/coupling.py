@@ -46,6 +46,9 @@ lumped model where one update restores half the slip (its error factor is
 :math:`(1 - \rho_f/\rho_s)/2` per step); a rising disc of density 0.5 is tested. This reasoning assumes one
 penalization update per step; the step refuses more with free bodies.
 
+**Precision.** The projection's moments are elementwise products summed over the grid (no matrix
+unit, so full float32 on GPUs); the 3x3 system is solved by ``jnp.linalg.solve``.
+
 **Mass and inertia** come from the level set: :math:`|S| = \int H_\varepsilon(\phi)`
 (the centred Heaviside, whose integral is the body's area to
 :math:`O(\varepsilon^2)`), :math:`m = \rho_s|S|` and

@@ -317,7 +317,7 @@ class Transformed(Shape):
     for now (a concrete zero, such as the default, is stored as ``None``);
     ``angle=None`` is also accepted in 2-D. A rigid motion keeps
     distances, so the result is exact where ``shape`` is, and
-    ``area() = shape.area()``.
+    ``area() = shape.area()``. The rotation product runs at ``precision=HIGHEST`` (no TF32 on GPUs).
     """
 
     shape: Any
@@ -355,7 +355,7 @@ class Transformed(Shape):
         x = _points(x, self.ndim, "Transformed")
         y = x - self.offset
         if self.angle is not None:
-            y = jnp.einsum("...i,...ij->...j", y, rotation(self.angle))
+            y = jnp.einsum("...i,...ij->...j", y, rotation(self.angle), precision=jax.lax.Precision.HIGHEST)  # no TF32
         return y
 
     def __call__(self, x):
@@ -864,7 +864,11 @@ def _star_relative_radius(a, b, n):
     """r(theta_j) / r0 at theta_j = 2 pi j / n (numpy or JAX coefficients, batched on leading axes)."""
     th = 2.0 * np.pi * np.arange(n) / n
     k = np.arange(1, np.shape(a)[-1] + 1)
-    return 1.0 + a @ np.cos(np.outer(k, th)) + b @ np.sin(np.outer(k, th))
+    c, s = np.cos(np.outer(k, th)), np.sin(np.outer(k, th))
+    if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):  # the host-side check of the constructor
+        return 1.0 + a @ c + b @ s
+    hi = jax.lax.Precision.HIGHEST  # a level-set product: full float32 on GPUs, no TF32
+    return 1.0 + jnp.matmul(a, c, precision=hi) + jnp.matmul(b, s, precision=hi)
 
 
 @functools.partial(jax.jit, static_argnames="n")

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 __all__ = ["SimulationError", "Failure", "OK", "OVERFLOW", "NONFINITE", "UNRESOLVED", "AT_EDGE", "record",
-           "record_body", "raise_if_failed", "reraise", "ON_FAILURE"]
+           "record_body", "raise_if_failed", "reraise", "describe", "ON_FAILURE"]
 
 OK, OVERFLOW, NONFINITE, UNRESOLVED, AT_EDGE = 0, 1, 2, 3, 4
 ON_FAILURE = ("raise", "flag")
@@ -126,6 +126,15 @@ def _message(code, step, t, cfl, body, value, info) -> str:
                  f"stable up to {1 / n_unb:.3g})")
     return (f"the vorticity became non-finite {where}{extra}. Reduce dt (see jvortex.stable_dt), or check the "
             "initial state and parameters")
+
+
+def describe(failure: Failure, *, max_shift: int, unbounded_axes: int = 0, diffusion_number=None,
+             h: float = float("nan"), min_across: int = 8, edge_layers: int = 4) -> str:
+    """The message of a (concrete) failure record, as :func:`raise_if_failed` raises it."""
+    info = {"max_shift": int(max_shift), "unbounded_axes": int(unbounded_axes), "h": float(h),
+            "min_across": int(min_across), "edge_layers": int(edge_layers), "diffusion_number": diffusion_number}
+    f = jax.tree_util.tree_map(np.asarray, failure)
+    return _message(int(f.code), f.step, f.t, f.cfl, f.body, f.value, info)
 
 
 class _Raiser:

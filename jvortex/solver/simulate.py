@@ -61,7 +61,9 @@ def check_run_start(config: Config, state: State, params: Params) -> State:
     The run-time twin of :func:`~jvortex.solver.state.check_bodies` for shapes that are traced (under
     ``grad`` of a shape parameter the concrete check cannot run): at least ``MIN_POINTS_ACROSS``
     points across (twice the largest level-set value over h) and no mask within ``EDGE_LAYERS`` nodes
-    of an unbounded edge.
+    of an unbounded edge. Like that check it applies to the initial state (``state.step == 0``): a run
+    that continues a state (the runner's later chunks) is not held to a grid-sampled size at poses
+    where the node values happen to fall short of the inscribed radius.
     """
     bodies = tuple(params.bodies)
     if not bodies or state.omega is None:
@@ -70,18 +72,20 @@ def check_run_start(config: Config, state: State, params: Params) -> State:
     ops = make_operators(config)
     f = ops.body_fields(bodies, state.poses, state.t, state.omega.dtype)
     failure = state.failure
+    initial = state.step == 0
     support = (config.mask_shift - 1) * config.smoothing * grid.h
     k = EDGE_LAYERS
     for i in range(len(bodies)):
         phi = f.phi[i]
         across = 2 * jnp.max(phi) / grid.h
-        code = jnp.where(across < MIN_POINTS_ACROSS * (1 - 1e-6), errors.UNRESOLVED, errors.OK).astype(jnp.int32)
+        code = jnp.where(initial & (across < MIN_POINTS_ACROSS * (1 - 1e-6)), errors.UNRESOLVED, errors.OK)
+        code = code.astype(jnp.int32)
         failure = errors.record_body(failure, code, i, across, state.step, state.t)
         edges = [jnp.max(jnp.concatenate([jnp.moveaxis(phi, a, 0)[:k].ravel(), jnp.moveaxis(phi, a, 0)[-k:].ravel()]))
                  for a in range(grid.ndim) if not grid.periodic[a]]
         if edges:
             edge = jnp.max(jnp.stack(edges))
-            code = jnp.where(edge > support, errors.AT_EDGE, errors.OK).astype(jnp.int32)
+            code = jnp.where(initial & (edge > support), errors.AT_EDGE, errors.OK).astype(jnp.int32)
             failure = errors.record_body(failure, code, i, edge, state.step, state.t)
     return dataclasses.replace(state, failure=failure)
 

@@ -263,7 +263,8 @@ def make_transport_stage(config: Config, ops: Operators):
     ``config.scheme`` (:func:`jvortex.core.transport.rk_transport`); every stage remeshes them,
     solves :math:`u = U_\infty + \nabla\times(-\Delta)^{-1}\omega` on the grid and interpolates it back
     (time-consistent stages, Cottet & Koumoutsakos 2000 ch. 7), in 3-D with the stretching
-    :math:`(\omega\cdot\nabla)u` (:math:`\nabla u` from :math:`\hat u` on periodic grids). The first
+    :math:`(\omega\cdot\nabla)u` (:math:`\nabla u` from :math:`\hat u` on periodic grids; the product runs at
+    ``precision=HIGHEST``, never TF32 on GPUs). The first
     stage's velocity comes from ``spectrum`` when given. A stage's remesh weights are computed once
     and shared by its remesh, interpolation and overflow check. Records the first failure in
     ``state.failure`` (:mod:`jvortex.solver.errors`): a stencil overflow, or non-finite positions or

@@ -49,7 +49,19 @@ WACHS = {"d": 1.0, "nu": 0.008088, "g": 10.0, "density": 1.5, "width": 4.0, "dt_
 DEFAULTS = dict(sedimentation.DEFAULTS, nu=0.1, density=1.25, t_end=0.5, x0=1.0, y0=4.0, x_offset=0.2,
                 wachs_height=60.0, wachs_t_end=25.0)
 FULL = {"resolution": 16}
-QUICK = {"resolution": 16, "t_end": 0.08}
+# The quick variant: the centred start at d/h = 8 to t = 0.3 s (the disc is within 2 % of its largest speed),
+# compared with the full run over the same 0.3 s. The band centres are the full validation's centred run
+# (d/h = 16, float32; `jvortex validate settling-disk` reports them in its table as Re_max_0.3s, fall_0.3s):
+# the largest Re = U d/nu up to t = 0.3 s, 14.229, and the distance fallen by t = 0.3 s, 1.3396 cm. The same
+# run at d/h = 12 gave 14.287 and 1.3483, at d/h = 8 14.353 and 1.3604 (+0.9 % and +1.6 %). Bands: 2 % on Re
+# and 3 % on the fall, about twice the d/h = 8 to 16 difference. Broken on purpose (tests/app/test_quick_checks.py,
+# float32), the coupling fails both: with the fluid's force on the disc halved Re reaches 22.8 and the disc falls
+# 2.16 cm; with gravity doubled 23.0 and 2.33 cm; a disc 2 % too dense 15.35 (+7.9 %) and 1.467 cm (+9.5 %); a disc
+# that ignores the flow falls freely until it outruns the remesher and the run stops with a SimulationError.
+QUICK = {"resolution": 8, "t_end": 0.3}
+QUICK_T = 0.3
+QUICK_REF = {"Re_max": 14.229, "fall": 1.3396}
+QUICK_BAND = {"Re_max": 0.02, "fall": 0.03}
 
 
 def setup(p):
@@ -60,15 +72,25 @@ def setup(p):
     return sedimentation.setup(p, [(p["x0"], p["y0"])])
 
 
+def quick_figures(t, X, V, p, until=QUICK_T):
+    r"""``(Re_max, fall)``: the largest :math:`Re = |V_y| d/\nu` up to ``until`` and the distance the disc has
+    fallen from its start ``p["y0"]`` by then (from its series ``t``, ``X``, ``V``), the figures the quick
+    validation compares."""
+    upto = t <= until * (1 + 1e-6)
+    return float(np.max(-V[upto, 1]) * p["d"] / p["nu"]), float(p["y0"] - np.interp(until, t, X[:, 1]))
+
+
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
-    r"""The settling disc at d/h = 16 (``quick``: to t = 0.08 s, centred start only).
+    r"""The settling disc at d/h = 16 (``quick``: d/h = 8 to t = 0.3 s, centred start only).
 
     Checks: :math:`Re_\max = U_\max d/\nu` within 3 % of 17.3 (Glowinski et al. 2001; Wan & Turek
     2006, as quoted by other suites); a start ``x_offset`` off the axis drifts towards it; and
     Wachs's (2009) confined cylinder (channel 4d, :math:`\rho_s/\rho_f = 1.5`): the terminal Reynolds
     number, the mean of :math:`|V_y|d/\nu` over the last 40 % of the run, within 3 % of 259.5 (the
-    table also gives :math:`C_D = (\rho_s/\rho_f - 1)g\pi d/(2U^2)`). ``quick`` checks that the disc
-    falls and stays on the axis. Draws ``<outdir>/settling-disk.png`` and ``settling-disk-vorticity.png``.
+    table also gives :math:`C_D = (\rho_s/\rho_f - 1)g\pi d/(2U^2)`). ``quick``: the centred start at
+    d/h = 8 to t = 0.3 s; its largest Re within 2 % and the distance it has fallen within 3 % of the full run's
+    figures over the same time (:data:`QUICK_REF`, :func:`quick_figures`). Draws ``<outdir>/settling-disk.png``
+    and ``settling-disk-vorticity.png``.
     """
     p = CASE.params(QUICK if quick else FULL)
     runs = {}
@@ -83,9 +105,16 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     _, _, hist_off, t_off, X_off, V_off = runs.get("off-centre", runs["centred"])
     drift0 = abs(p["x0"] - p["x_offset"] - 1.0)
     drift1 = abs(float(X_off[-1, 0]) - 1.0)
+    re_q, fall_q = quick_figures(t, X, V, p)
     if quick:
-        checks = [Check("quick: the disc falls and stays on the centreline", float(-V[-1, 1]), "> 0",
-                        "falls, |x - 1| < 1e-3", bool(V[-1, 1] < 0 and abs(X[-1, 0] - 1) < 1e-3))]
+        checks = [
+            Check(f"quick (d/h = {p['resolution']}): largest Re up to t = {QUICK_T:g} s against the full run (d/h = "
+                  f"{FULL['resolution']})", re_q, QUICK_REF["Re_max"], f"within {QUICK_BAND['Re_max']:.0%}",
+                  abs(re_q / QUICK_REF["Re_max"] - 1) <= QUICK_BAND["Re_max"]),
+            Check(f"quick (d/h = {p['resolution']}): distance fallen by t = {QUICK_T:g} s (cm) against the full run",
+                  fall_q, QUICK_REF["fall"], f"within {QUICK_BAND['fall']:.0%}",
+                  abs(fall_q / QUICK_REF["fall"] - 1) <= QUICK_BAND["fall"]),
+        ]
     else:
         checks = [
             Check(f"Re_max = U_max d / nu (d/h = {p['resolution']})", re, RE_MAX, f"within {TOLERANCE:.0%}",
@@ -94,8 +123,9 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
                   drift1 < drift0),
         ]
     rows = [{"resolution": p["resolution"], "dt": float(s.params.dt), "steps": int(state.step), "Re_max": round(re, 3),
-             "U_max": round(float(np.max(-V[:, 1])), 4), "x_end_offcentre": None if quick else round(float(X_off[-1, 0]), 4),
-             "wall_time_s": round(hist["wall_time"] + hist_off["wall_time"], 1)}]
+             "U_max": round(float(np.max(-V[:, 1])), 4), "Re_max_0.3s": round(re_q, 3),
+             "fall_0.3s": round(fall_q, 4), "x_end_offcentre": None if quick else round(float(X_off[-1, 0]), 4),
+             "wall_time_s": round(hist["wall_time"] + (0 if quick else hist_off["wall_time"]), 1)}]
     wachs = None
     if not quick:
         H = p["wachs_height"]

@@ -31,9 +31,26 @@ CITATION = ("Uhlmann (2005), J. Comput. Phys. 209, 448-476; Koblitz, Lovett, Nik
             "J. Comput. Phys. 343, 414-431 (setup); Glowinski et al. (2001), J. Comput. Phys. 169, 363-426")
 
 DEFAULTS = dict(sedimentation.DEFAULTS, nu=0.01, density=1.5, t_end=0.4, resolution=16)
-# d/h = 16 kisses at 0.164 s but reaches the floor before it tumbles; d/h = 24 kisses at 0.168 s and tumbles at 0.289 s
+# d/h = 16 kisses at 0.164 s but reaches the floor before it tumbles; d/h = 24 kisses at 0.168 s and tumbles at 0.233 s
 FULL = {"resolution": 24}
-QUICK = {"resolution": 16, "t_end": 0.05}
+# The quick variant: d/h = 12 to t = 0.17 s, through the drafting and the approach (the kiss follows at
+# 0.16-0.17 s), compared with the full run over the same time. The band centres are the full validation's run
+# (d/h = 24, float32; `jvortex validate dkt` reports them in its table as t_approach and v_peak_trailing): the
+# approach time, when the gap first falls below d/2, 0.1533 s, and the trailing disc's largest fall speed up to
+# t = 0.17 s, 19.33 cm/s (Uhlmann 2005: 19.3 cm/s at t = 0.165 s). The same figures at d/h = 16, 12 and 10 were
+# 0.1528, 0.1511 and 0.1539 s and 18.73, 18.38 and 18.04 cm/s. Bands: 0.005 s (3 %) on the approach time, twice
+# the largest difference over d/h = 10-24; 7 % on the speed, 1.4 times the d/h = 12 deficit (-4.9 %; the speed
+# converges slowly). (The collision force holds the discs about 2h apart, so a gap criterion finer than d/2
+# is not reached at every resolution: at d/h = 10 the gap stays above d/4.) Broken on purpose
+# (tests/app/test_quick_checks.py, float32), the coupling fails them: with the fluid's force on the discs halved
+# the approach comes at 0.132 s and the speed peaks at 23.8 cm/s; with gravity doubled 0.105 s and 27.2 cm/s;
+# discs 2 % too dense approach at 0.147 s (outside the band; the speed, 18.9 cm/s, is inside); discs that ignore
+# the flow fall freely until they outrun the remesher and the run stops with a SimulationError.
+QUICK = {"resolution": 12, "t_end": 0.17}
+QUICK_T = 0.17
+APPROACH = 0.5
+QUICK_REF = {"t_approach": 0.1533, "v_peak": 19.33}
+QUICK_BAND = {"t_approach": 0.005, "v_peak": 0.07}
 
 
 def centres(p):
@@ -67,13 +84,25 @@ def events(t, X, d, eps_c):
     return gap, t_kiss, t_tumble
 
 
+def quick_figures(t, X, V, d, until=QUICK_T):
+    """``(t_approach, v_peak)``: the first time the gap is below ``APPROACH * d`` (NaN if never) and the trailing
+    disc's largest fall speed up to ``until``, from the series ``t``, ``X``, ``V`` of ``[leading, trailing]``; the
+    figures the quick validation compares."""
+    gap = np.linalg.norm(X[:, 0] - X[:, 1], axis=-1) - d
+    near = np.nonzero(gap < APPROACH * d)[0]
+    upto = t <= until * (1 + 1e-6)
+    return (float(t[near[0]]) if len(near) else float("nan")), float(np.max(-V[upto, 1, 1]))
+
+
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
-    r"""Drafting, kissing and tumbling at d/h = 24 to t = 0.4 s (``quick``: d/h = 16 to t = 0.05 s).
+    r"""Drafting, kissing and tumbling at d/h = 24 to t = 0.4 s (``quick``: d/h = 12 to t = 0.17 s).
 
     Checks: no overlap (the gap :math:`|X_1 - X_2| - d \ge 0` at every step); in the full run, drafting
     (the trailing disc falls faster before the kiss), a kiss (:func:`events`: gap below
     :math:`2\varepsilon_c`) and a tumble after it. The kissing time is reported, not compared: no
-    readable source gives it. Draws ``<outdir>/dkt.png`` and ``dkt-vorticity.png``.
+    readable source gives it. ``quick``: the approach time (gap below d/2) within 0.005 s and the trailing
+    disc's largest fall speed within 7 % of the full run's figures over the same time (:data:`QUICK_REF`,
+    :func:`quick_figures`). Draws ``<outdir>/dkt.png`` and ``dkt-vorticity.png``.
     """
     p = CASE.params(QUICK if quick else FULL)
     s = setup(p)
@@ -86,7 +115,18 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     before = t < (t_kiss if np.isfinite(t_kiss) else np.inf)
     drafting = bool(np.any(V[before, 1, 1] < V[before, 0, 1] - 1e-3 * sedimentation.u_ref(p)))
     checks = [Check("no overlap: minimum gap over all steps (cm)", float(gap.min()), 0.0, ">= 0", bool(gap.min() >= 0))]
-    if not quick:
+    t_app, v_peak = quick_figures(t, X, V, p["d"])
+    if quick:
+        checks += [
+            Check(f"quick (d/h = {p['resolution']}): approach time, gap first below d/2 (s), against the full run "
+                  f"(d/h = {FULL['resolution']})", t_app, QUICK_REF["t_approach"],
+                  f"within {QUICK_BAND['t_approach']:g} s",
+                  bool(abs(t_app - QUICK_REF["t_approach"]) <= QUICK_BAND["t_approach"])),
+            Check(f"quick (d/h = {p['resolution']}): trailing disc's largest fall speed up to t = {QUICK_T:g} s "
+                  "(cm/s), against the full run", v_peak, QUICK_REF["v_peak"], f"within {QUICK_BAND['v_peak']:.0%}",
+                  bool(abs(v_peak / QUICK_REF["v_peak"] - 1) <= QUICK_BAND["v_peak"])),
+        ]
+    else:
         checks += [
             Check("drafting: the trailing disc falls faster before the kiss", float(np.min(V[before, 1, 1] - V[before, 0, 1])),
                   "< 0", "trailing faster", drafting),
@@ -98,6 +138,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
         ]
     rows = [{"resolution": p["resolution"], "dt": float(s.params.dt), "steps": int(state.step),
              "t_kiss": round(t_kiss, 4), "t_tumble": round(t_tumble, 4), "min_gap_over_d": round(float(gap.min() / p["d"]), 4),
+             "t_approach": round(t_app, 4), "v_peak_trailing": round(v_peak, 3),
              "wall_time_s": round(hist["wall_time"], 1)}]
     fig, axes = figure(1, 2, figsize=(12, 4))
     for k, name in ((0, "leading"), (1, "trailing")):

@@ -41,10 +41,13 @@ def test_unknown_case_and_key_are_clear_errors(capsys):
 
 
 def test_validate_json_and_exit_status(tmp_path, capsys):
+    """The quick conservation validation passes: exit status 0 and every check passed (the exit status 1 of a
+    failing check is tests/app/test_quick_checks.py::test_validate_exits_1_when_a_check_fails)."""
     rc = main(["validate", "conservation", "--quick", "--json", "--outdir", str(tmp_path)])
     res = json.loads(capsys.readouterr().out)
-    assert rc == (0 if res["passed"] else 1)
-    assert res["case"] == "conservation" and res["checks"]
+    assert res["case"] == "conservation" and len(res["checks"]) == 2
+    failed = [c for c in res["checks"] if not c["passed"]]
+    assert rc == 0 and res["passed"] and not failed, failed
     assert os.path.exists(res["figure"])
 
 

@@ -151,6 +151,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     axes[0].legend(fontsize=8)
     axes[1].semilogy(t, np.maximum(gap, 1e-6) / p["d"])
     axes[1].axhline(eps_c / p["d"], ls="--", color="0.5", label="collision range")
+    axes[1].axhline(APPROACH, ls=":", color="0.3", label="approach (gap d/2; the quick check's time)")
     axes[1].set(xlabel="t (s)", ylabel="gap / d", title="gap between the discs")
     axes[1].legend(fontsize=8)
     fig_path = save(fig, os.path.join(outdir, "dkt.png"))

@@ -794,14 +794,14 @@ def runner_overhead(quick: bool = False) -> dict:
 
     from jvortex.app import io
     from jvortex.app.cases import get_case
-    from jvortex.app.runner import _chunk_fn, chunking, output_spec, run_setup
+    from jvortex.app.runner import chunk_fn, chunking, output_spec, run_setup
 
     case = get_case("cylinder-impulsive")
     s = case.setup(case.params({}))
     if quick:
         s.n_steps = 4 * s.save_every
     every, n_chunks = chunking(s)
-    chunk = _chunk_fn(s.config, every)
+    chunk = chunk_fn(s.config, every)
     consts = solver.constants(s.config, s.state.omega.dtype)
 
     def compute():

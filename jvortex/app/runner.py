@@ -31,7 +31,7 @@ from jvortex.core.diagnostics import make_diagnostics
 from jvortex.app.io import BODY_SERIES, state_leaf_name
 from jvortex.solver import EDGE_LAYERS, MIN_POINTS_ACROSS, constants, errors, make_simulate, make_step, operators
 
-__all__ = ["SimulationError", "run_setup", "output_spec", "chunk_rows", "chunking", "BackgroundWriter"]
+__all__ = ["SimulationError", "run_setup", "output_spec", "chunk_rows", "chunking", "chunk_fn", "BackgroundWriter"]
 
 #: a run that cannot go on (non-finite values, stencil overflow): the solver's error
 SimulationError = errors.SimulationError
@@ -99,7 +99,7 @@ def chunking(setup, max_steps: int | None = None) -> tuple[int, int]:
     return every, n_steps // every
 
 
-def _chunk_fn(config, every, velocity=False):
+def chunk_fn(config, every, velocity=False):
     """One chunk, jitted: ``chunk(state, params, consts, max_lcfl) -> (state, traj, velocity rows, status)``.
 
     ``status`` holds what the host needs to decide whether to go on: ``failed`` (the state's failure
@@ -259,7 +259,7 @@ def run_setup(setup, writer=None, progress: bool = True, desc: str = "jvortex", 
     if done % every or done < 0 or done > every * n_chunks:
         raise ValueError(f"start: its step {int(state.step)} is not a chunk boundary of this run "
                          f"(chunks of {every} steps from step {int(setup.state.step)})")
-    chunk = _chunk_fn(config, every, velocity)
+    chunk = chunk_fn(config, every, velocity)
     consts = constants(config, state.omega.dtype)
     history = {"t": []}
     series = []

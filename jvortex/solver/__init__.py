@@ -5,7 +5,7 @@
 * :mod:`~jvortex.solver.state` — :class:`State`, its exact :class:`Clock`, ``init_state``, ``check_bodies``;
 * :mod:`~jvortex.solver.stages` — the stages of a step, one builder each;
 * :mod:`~jvortex.solver.step` — ``make_step``, the stages composed in the order of the seed's algorithm;
-* :mod:`~jvortex.solver.simulate` — ``make_simulate`` / ``simulate``: rollouts in ``lax.scan``;
+* :mod:`~jvortex.solver.simulation` — ``make_simulate`` / ``simulate``: rollouts in ``lax.scan``;
 * :mod:`~jvortex.solver.checkpointing` — checkpointing plans for reverse mode;
 * :mod:`~jvortex.solver.timestep` — ``stable_dt`` and ``dt_limits`` (the Lagrangian CFL);
 * :mod:`~jvortex.solver.errors` — failures raised as :class:`SimulationError` from every path.
@@ -26,7 +26,7 @@ from jvortex.solver.config import (
     operators,
 )
 from jvortex.solver.errors import Failure, SimulationError, raise_if_failed
-from jvortex.solver.simulate import Trajectory, make_simulate, simulate
+from jvortex.solver.simulation import Trajectory, make_simulate, simulate
 from jvortex.solver.state import EDGE_LAYERS, MIN_POINTS_ACROSS, Clock, State, check_bodies, init_state
 from jvortex.solver.step import enforce_bodies, make_step, make_step_with_spectrum
 from jvortex.solver.timestep import dt_limits, stable_dt

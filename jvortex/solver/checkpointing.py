@@ -1,4 +1,4 @@
-r"""Checkpointing plans for reverse mode through a rollout (:func:`jvortex.solver.simulate.make_simulate`).
+r"""Checkpointing plans for reverse mode through a rollout (:func:`jvortex.solver.simulation.make_simulate`).
 
 A plan (:class:`Checkpointing`) is the nest of block lengths wrapped in ``jax.checkpoint``; its memory
 model says how many state-sized arrays reverse mode holds at once (Griewank & Walther 2000).

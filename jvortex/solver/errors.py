@@ -7,7 +7,7 @@ number :math:`\Delta t\|\nabla u\|_\infty` of that step. Recording is cheap (a f
 CFL is only computed on the step that fails.
 
 Every loop of the package then raises it: :func:`raise_if_failed` is called at the end of
-:func:`~jvortex.solver.simulate.make_simulate`'s rollout (and so by ``simulate``, the runner,
+:func:`~jvortex.solver.simulation.make_simulate`'s rollout (and so by ``simulate``, the runner,
 ensembles, rollouts and every gradient through them). It works inside ``jit``, ``vmap``, ``grad``,
 ``scan`` and ``shard_map``, the way equinox's ``error_if`` does: a ``lax.cond`` on the failure code
 whose failing branch runs a host callback (``jax.pure_callback``) that raises

@@ -31,7 +31,7 @@ Any of them is replaced through ``Config(stages=Stages(name=builder))``
 (``spectrum``: ``rfftn`` of ``state.omega``), so the next stage does not transform again: the
 diffusion's :math:`\hat\omega` is the first velocity solve's input, and the closing half-diffusion's
 is the next step's. With ``spectrum`` given a stage may receive ``state.omega = None`` (inside
-:func:`~jvortex.solver.simulate.make_simulate`, which keeps the field only where it is saved).
+:func:`~jvortex.solver.simulation.make_simulate`, which keeps the field only where it is saved).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ One step of :math:`\Delta t` (2-D and 3-D alike), each stage built once by
 
 ``make_step(config)`` returns the pure ``step(state, params) -> state``; it composes with ``jit``,
 ``vmap`` and ``grad``. A failure (stencil overflow, non-finite values) is recorded in
-``state.failure``; :func:`~jvortex.solver.simulate.make_simulate` raises it.
+``state.failure``; :func:`~jvortex.solver.simulation.make_simulate` raises it.
 """
 
 from __future__ import annotations
@@ -115,7 +115,7 @@ def make_step(config: Config, consts=None):
     penalization in vorticity form: Coquerelle & Cottet 2008), composed of the stages of
     :mod:`jvortex.solver.stages` (any of them replaced through ``config.stages``). A stencil overflow
     or non-finite values are recorded in ``state.failure`` (the first of a run, with its step, time
-    and Lagrangian CFL): :func:`~jvortex.solver.simulate.make_simulate` raises them, and a hand-written
+    and Lagrangian CFL): :func:`~jvortex.solver.simulation.make_simulate` raises them, and a hand-written
     loop of steps can call :func:`jvortex.solver.errors.raise_if_failed` (``state.failed`` is the flag).
 
     ``consts``: the configuration's large constants as traced arguments

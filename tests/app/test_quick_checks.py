@@ -7,9 +7,12 @@ when the physics is broken on purpose.
   full runs': the coupling broken (:func:`broken_coupling`): the fluid's force on the bodies halved, the
   discs 2 % too dense, gravity doubled, or the bodies ignoring the flow.
 
-The breaking mechanisms patch names in :mod:`jvortex.solver.step` and clear the caches that hold
-operators and compiled steps built from them, before and after; they are kept in the two helpers below
-so that a change in how the step is composed only touches them.
+The breaking mechanisms patch names in :mod:`jvortex.solver.stages` (the transport's Runge-Kutta
+driver, the free-body update) and :mod:`jvortex.solver.config` (the velocity solver the operators are
+built with), and clear the caches that hold operators and compiled runs built from them, before and
+after; they are kept in the helpers below so that a change in how the step is composed only touches
+them. (A user swaps a stage through ``Config(stages=...)``; the validations build their own configs,
+so here the defaults are patched.)
 """
 
 import contextlib
@@ -18,7 +21,10 @@ import json
 import pytest
 
 import jvortex.app.runner as runner
-import jvortex.solver.step as step
+import jvortex.solver.config as config_module
+import jvortex.solver.simulation as simulate_module
+import jvortex.solver.stages as stages
+from jvortex.core.poisson import VelocitySolver
 from jvortex.app.cli import main
 from jvortex.app.cases import get_case, lamb_oseen, taylor_green
 from jvortex.app.runner import SimulationError
@@ -26,16 +32,15 @@ from jvortex.app.runner import SimulationError
 
 def _clear_caches():
     """Forget every operator and compiled step built so far (they may hold the patched functions)."""
-    step._build_operators.cache_clear()
-    step._jitted_simulate.cache_clear()
+    config_module.operators.cache_clear()
+    simulate_module._jitted_simulate.cache_clear()
     runner._chunk_fn_cached.cache_clear()
-    runner._velocity_fn_cached.cache_clear()
 
 
 @contextlib.contextmanager
-def _patched(name, replacement):
+def _patched(module, name, replacement):
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(step, name, replacement)
+        mp.setattr(module, name, replacement)
         _clear_caches()
         try:
             yield
@@ -49,12 +54,12 @@ def broken_velocity(factor, part="transport"):
 
     ``part="transport"``: the velocity the particles are moved with (induced velocity plus
     :math:`U_\\infty`), at every Runge-Kutta stage: it wraps the ``rates`` and ``first_rates`` that the
-    step passes to ``jvortex.solver.step.rk_transport``. ``part="induced"``: only the velocity solver's
-    output (``jvortex.solver.step.make_velocity_solver``, which ``_build_operators`` calls), so a free
-    stream still carries the particles.
+    transport stage passes to ``jvortex.solver.stages.rk_transport``. ``part="induced"``: only the velocity
+    solver's output (the :class:`~jvortex.core.poisson.VelocitySolver` that ``jvortex.solver.config``
+    builds the operators with), so a free stream still carries the particles.
     """
     if part == "transport":
-        original = step.rk_transport
+        original = stages.rk_transport
 
         def scale(k):
             u, s = k
@@ -63,15 +68,23 @@ def broken_velocity(factor, part="transport"):
         def rk_transport(rates, omega0, dt, scheme, first_rates):
             return original(lambda disp, q: scale(rates(disp, q)), omega0, dt, scheme, scale(first_rates))
 
-        return _patched("rk_transport", rk_transport)
+        return _patched(stages, "rk_transport", rk_transport)
     if part == "induced":
-        original = step.make_velocity_solver
+        original = config_module.make_velocity_solver
+
+        class Scaled(VelocitySolver):
+            def transform(self, wh):
+                return factor * super().transform(wh)
+
+            def __call__(self, omega, green=None):
+                u = super().__call__(omega, green)
+                return u if self.periodic else factor * u  # periodic: already scaled through transform
 
         def make_velocity_solver(*args, **kwargs):
-            velocity = original(*args, **kwargs)
-            return lambda omega: factor * velocity(omega)
+            v = original(*args, **kwargs)
+            return Scaled(v.grid, v.order, v.sigma)
 
-        return _patched("make_velocity_solver", make_velocity_solver)
+        return _patched(config_module, "make_velocity_solver", make_velocity_solver)
     raise ValueError(f"part={part!r}: expected 'transport' or 'induced'")
 
 
@@ -116,7 +129,7 @@ def test_vortex_pair_fails_with_broken_velocity(factor, part):
 
 
 def broken_coupling(kind):
-    """Run free bodies with their coupling broken: ``jvortex.solver.step.update_velocity``, which turns the
+    """Run free bodies with their coupling broken: ``jvortex.solver.stages.update_velocity``, which turns the
     projected flow velocity, gravity and the collision forces into a body's new velocity, is wrapped.
 
     ``"ignore-flow"``: the projection is replaced by the body's own velocity (as if the projection weight
@@ -124,7 +137,7 @@ def broken_coupling(kind):
     projection moved half-way back to the body's velocity, which halves the fluid's force. ``"gravity-x2"``:
     gravity doubled. ``"density+2%"``: the body 2 % denser than its parameter.
     """
-    original = step.update_velocity
+    original = stages.update_velocity
 
     def update_velocity(V, Omega, V_proj, Omega_proj, density, gravity, dt, accel=None, ang_accel=None):
         if kind == "ignore-flow":
@@ -139,7 +152,7 @@ def broken_coupling(kind):
             raise ValueError(f"kind={kind!r}: expected 'ignore-flow', 'half-force', 'gravity-x2' or 'density+2%'")
         return original(V, Omega, V_proj, Omega_proj, density, gravity, dt, accel, ang_accel)
 
-    return _patched("update_velocity", update_velocity)
+    return _patched(stages, "update_velocity", update_velocity)
 
 
 # -- coupling: the quick settling disc and the drafting-kissing-tumbling pair ---------------------------

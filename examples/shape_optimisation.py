@@ -41,9 +41,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvortex.workflows import optimize as opt
 from jvortex.app.plotting import body_outlines, figure, save, vorticity_image
 from jvortex.bodies.shapes import FourierStar
+from jvortex.workflows import optimize as opt
 
 # Sizes. "box" in diameters (x0, x1, y0, y1); "verify": the forward checks with the rigid body (lambda = 1e8).
 SIZES = {

@@ -69,8 +69,8 @@ import numpy as np
 
 from jvortex import solver
 from jvortex.app.cases import decaying_turbulence as dturb
-from jvortex.core.grid import Grid
 from jvortex.app.interop import spectral_resample
+from jvortex.core.grid import Grid
 from jvortex.core.operators import make_diffusion
 from jvortex.core.poisson import make_velocity_solver
 from jvortex.core.remesh import make_remesher
@@ -372,8 +372,8 @@ def vs_jaxcfd(quick: bool = False) -> dict:
 # ----------------------------------------------------------------- bodies
 def bodies_overhead(quick: bool = False) -> dict:
     """Cost of penalization, level sets and forces: a step with bodies against the same step without."""
-    from jvortex.bodies.motions import Body, Fixed, Oscillating
     from jvortex.app.cases import cylinder
+    from jvortex.bodies.motions import Body, Fixed, Oscillating
     from jvortex.bodies.shapes import NACA, Circle
 
     reps = _repeats(quick)
@@ -423,9 +423,9 @@ def bodies_overhead(quick: bool = False) -> dict:
 
 def coupling_overhead(quick: bool = False) -> dict:
     """Cost of two-way coupling: the DKT case's step with free discs against the same bodies held fixed."""
-    from jvortex.bodies.motions import Body, Fixed, is_free
     from jvortex.app.cases import dkt
     from jvortex.app.runner import run_setup
+    from jvortex.bodies.motions import Body, Fixed, is_free
 
     reps = _repeats(quick)
     p = dkt.CASE.params({"resolution": 16})
@@ -499,9 +499,9 @@ def ensemble(quick: bool = False) -> dict:
 
 def _ensemble_measure(quick: bool) -> dict:
     """The measurement of :func:`ensemble`, in a process with several CPU devices."""
-    from jvortex.workflows import ensemble as ens
     from jvortex.bodies.motions import Body, Fixed
     from jvortex.bodies.shapes import Circle
+    from jvortex.workflows import ensemble as ens
 
     reps = _repeats(quick)
     devices = jax.devices()
@@ -567,8 +567,8 @@ def _grad_case(resolution: int):
 
 def _drag_objective(s, n_steps: int, checkpoint, window: int = 50):
     """``J(radius)``: the mean drag coefficient over the last ``window`` steps of ``n_steps``."""
-    from jvortex.workflows.rollout import mean_force_coefficients
     from jvortex.bodies.shapes import Circle
+    from jvortex.workflows.rollout import mean_force_coefficients
 
     run = solver.make_simulate(s.config, n_steps, save_fields=False, checkpoint=checkpoint)
     body = s.params.bodies[0]

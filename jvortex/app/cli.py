@@ -80,8 +80,8 @@ def _resolved_run(args):
 def _cmd_run(args):
     import signal
 
-    from jvortex.app import io, plotting, runfile
     from jvortex import __version__
+    from jvortex.app import io, plotting, runfile
     from jvortex.app.runner import SimulationError, output_spec, run_setup
 
     resolved = _resolved_run(args)

@@ -27,8 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvortex.core.diagnostics import make_diagnostics
 from jvortex.app.io import BODY_SERIES, state_leaf_name
+from jvortex.core.diagnostics import make_diagnostics
 from jvortex.solver import EDGE_LAYERS, MIN_POINTS_ACROSS, constants, errors, make_simulate, make_step, operators
 
 __all__ = ["SimulationError", "run_setup", "output_spec", "chunk_rows", "chunking", "chunk_fn", "BackgroundWriter"]

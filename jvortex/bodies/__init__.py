@@ -21,8 +21,8 @@ from jvortex.bodies.motions import (
     Free,
     ImpulsiveStart,
     Kinematics,
-    Pose,
     Oscillating,
+    Pose,
     Rotating,
     Sliding,
 )

@@ -665,8 +665,8 @@ def level_set_collisions(phis, free, kin, kappa, x, vol, h, period, eps, coeffic
     :math:`F_i/m_i`, :math:`T_i/J_i` (zero for prescribed bodies; 2-D torque only) and
     the new stiffness.
     """
-    from jvortex.bodies.motions import displacement
     from jvortex.bodies.levelset import delta, gradient, heaviside
+    from jvortex.bodies.motions import displacement
 
     n, nd = len(phis), x.shape[-1]
     dtype = x.dtype

@@ -28,6 +28,7 @@ from jvortex.bodies.levelset import heaviside
 from jvortex.bodies.motions import body_acceleration, current_pose
 from jvortex.bodies.pose import Pose, displacement
 from jvortex.core.grid import Grid, node_coordinates
+from jvortex.core.pytrees import pytree_dataclass
 
 __all__ = ["BodyFields", "make_body_fields", "grid_period"]
 
@@ -39,12 +40,8 @@ def grid_period(grid: Grid):
     return tuple(float(L) if p else None for L, p in zip(grid.length, grid.periodic))
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
 
-
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class BodyFields:
     r"""Every body's fields on the grid at one time (leading axis: body; module docstring).

@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 
 from jvortex.bodies.pose import Pose, displacement
+from jvortex.core.pytrees import pytree_dataclass
 
 __all__ = [
     "Body",
@@ -75,10 +76,6 @@ __all__ = [
 Kinematics = Pose
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
-
 
 def _vec(x):
     return jnp.asarray(x, dtype=jnp.result_type(float))
@@ -88,7 +85,7 @@ def _scalar(x):
     return jnp.asarray(x, dtype=jnp.result_type(float))
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Fixed:
     """A body at rest at ``position`` with orientation ``angle``."""
@@ -101,7 +98,7 @@ class Fixed:
         return _vec(self.position), _scalar(self.angle)
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class ConstantVelocity:
     r"""Translation at constant velocity, :math:`X(t) = X_0 + V t`."""
@@ -114,7 +111,7 @@ class ConstantVelocity:
         return _vec(self.position) + _vec(self.velocity) * t, _scalar(self.angle) + 0 * t
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class ImpulsiveStart:
     r"""At rest until ``t_start``, then constant velocity:
@@ -131,7 +128,7 @@ class ImpulsiveStart:
         return _vec(self.position) + _vec(self.velocity) * tau, _scalar(self.angle) + 0 * t
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Oscillating:
     r"""Harmonic translation :math:`X(t) = X_0 + A\sin(2\pi f t + \varphi)`.
@@ -151,7 +148,7 @@ class Oscillating:
         return _vec(self.position) + _vec(self.amplitude) * s, _scalar(self.angle) + 0 * t
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Rotating:
     r"""Rotation about a fixed centre, :math:`\theta(t) = \theta_0 + \Omega t` (2-D)."""
@@ -164,7 +161,7 @@ class Rotating:
         return _vec(self.position) + 0 * t, _scalar(self.angle) + self.angular_velocity * t
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Sliding:
     r"""A surface sliding along itself: fixed level set, rigid velocity :math:`V`.
@@ -186,7 +183,7 @@ class Sliding:
         return _vec(self.velocity), 0.0 * _scalar(self.angle)
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Free:
     r"""A free rigid body of density ``density`` (the ratio :math:`\rho_s/\rho_f`, > 0).
@@ -216,7 +213,7 @@ def is_free(body) -> bool:
     return isinstance(body.motion, Free)
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Body:
     """A rigid body: a shape in its own frame and a prescribed motion."""

@@ -37,6 +37,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from jvortex.core.pytrees import pytree_dataclass
+
 __all__ = [
     "Pose",
     "rotation_matrix",
@@ -132,12 +134,8 @@ def advance_orientation(orientation, angular_velocity, dt, ndim: int):
     return q / jnp.sqrt(jnp.sum(q * q, axis=-1, keepdims=True))
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
 
-
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Pose:
     r"""Position, orientation, velocity and angular velocity of one body or of a stack of bodies.

@@ -28,6 +28,7 @@ from jvortex.core.grid import Grid
 from jvortex.core.kernels import get_kernel
 from jvortex.core.operators import Diffusion, make_curl, make_diffusion, make_gradient
 from jvortex.core.poisson import UNBOUNDED_ORDERS, VelocitySolver, make_velocity_solver
+from jvortex.core.pytrees import pytree_dataclass
 from jvortex.core.remesh import METHODS, Remesher, make_remesher
 from jvortex.core.transport import get_scheme
 
@@ -191,12 +192,8 @@ class Config:
         return self.grid.shape if self.grid.ndim == 2 else (3,) + self.grid.shape
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
 
-
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Params:
     r"""Differentiable parameters (a pytree of arrays).

@@ -35,6 +35,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jvortex.core.pytrees import pytree_dataclass
+
 __all__ = ["SimulationError", "Failure", "OK", "OVERFLOW", "NONFINITE", "UNRESOLVED", "AT_EDGE", "record",
            "record_body", "raise_if_failed", "reraise", "describe", "ON_FAILURE"]
 
@@ -47,12 +49,8 @@ class SimulationError(RuntimeError):
     the time and the Lagrangian CFL number at which it happened."""
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
 
-
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Failure:
     """The first failure of a run (all zeros while there is none).

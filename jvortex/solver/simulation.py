@@ -22,6 +22,7 @@ import jax.numpy as jnp
 
 from jvortex.core import spectral
 from jvortex.core.diagnostics import impulse, make_diagnostics
+from jvortex.core.pytrees import pytree_dataclass
 from jvortex.solver import errors
 from jvortex.solver.checkpointing import block_sizes, checkpoint_plan
 from jvortex.solver.config import Config, Params, constants, make_operators
@@ -31,12 +32,8 @@ from jvortex.solver.step import make_step_with_spectrum
 __all__ = ["Trajectory", "make_simulate", "simulate", "check_run_start"]
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
 
-
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Trajectory:
     """What :func:`simulate` saves.

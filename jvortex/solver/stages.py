@@ -47,12 +47,14 @@ from jvortex.bodies import collisions as col
 from jvortex.bodies.coupling import mass_properties, project, update_velocity
 from jvortex.bodies.fields import BodyFields, grid_period
 from jvortex.bodies.levelset import heaviside
-from jvortex.bodies.motions import is_free, poses as motion_poses
+from jvortex.bodies.motions import is_free
+from jvortex.bodies.motions import poses as motion_poses
 from jvortex.bodies.outflow import damping_factor
 from jvortex.bodies.pose import HIGHEST
 from jvortex.core import spectral
 from jvortex.core.diagnostics import impulse
 from jvortex.core.grid import node_coordinates
+from jvortex.core.pytrees import pytree_dataclass
 from jvortex.core.transport import rk_transport
 from jvortex.solver import errors
 from jvortex.solver.config import Config, Operators, Params
@@ -72,12 +74,8 @@ __all__ = [
 ]
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
 
-
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Contacts:
     """What the collision stage gives the free-body update: accelerations ``acc`` ``(n, d)`` and

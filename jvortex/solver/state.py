@@ -25,18 +25,15 @@ from jvortex.bodies.fields import grid_period
 from jvortex.bodies.levelset import heaviside
 from jvortex.bodies.motions import is_free, poses
 from jvortex.bodies.pose import Pose, displacement
+from jvortex.core.pytrees import pytree_dataclass
 from jvortex.solver import errors
-from jvortex.solver.config import Config
+from jvortex.solver.config import Config, operators
 
 __all__ = ["State", "Clock", "init_state", "check_bodies", "advance_clock", "MIN_POINTS_ACROSS", "EDGE_LAYERS"]
 
 
-def _pytree(cls):
-    fields = [f.name for f in dataclasses.fields(cls)]
-    return jax.tree_util.register_dataclass(cls, data_fields=fields, meta_fields=[])
 
-
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class Clock:
     r"""The clock's origin :math:`t_0`, the steps :math:`n` taken since it (int32) and the :math:`\Delta t`
@@ -62,7 +59,7 @@ def advance_clock(clock: Clock, t, dt):
     return Clock(t0, n, dt), t0 + n.astype(dt.dtype) * dt
 
 
-@_pytree
+@pytree_dataclass
 @dataclasses.dataclass(frozen=True)
 class State:
     """The evolving state.
@@ -175,19 +172,8 @@ def check_bodies(config: Config, bodies, t: float = 0.0, state_poses=None):
 
 
 def _level_sets(config, bodies, state_poses, t, dtype):
-    from jvortex.solver.config import operators
-
     f = operators(config).body_fields(tuple(bodies), state_poses, t, dtype)
     return [] if f is None else list(f.phi)
-
-
-def resolution_failure(config: Config, bodies, state_poses, t, dtype):
-    """Traced twin of :func:`check_bodies`' size check: the bodies' points across (twice the largest
-    level-set value over h), for the run-time error of bodies whose shape is traced."""
-    phis = _level_sets(config, bodies, state_poses, t, dtype)
-    if not phis:
-        return None
-    return jnp.stack([2 * jnp.max(p) / config.grid.h for p in phis])
 
 
 def init_state(config: Config, omega, t: float = 0.0, bodies=()) -> State:

@@ -79,8 +79,8 @@ import numpy as np
 
 from jvortex import solver
 from jvortex.bodies.motions import Body, Fixed
-from jvortex.core.grid import Grid
 from jvortex.bodies.shapes import Circle, FourierStar
+from jvortex.core.grid import Grid
 
 __all__ = ["FixedAreaStar", "ShapeError", "DragProblem", "drag_problem", "max_amplitude_for", "make_drag_function",
            "make_drag_objective", "check_resolved", "make_optimizer", "optimise", "directional_check",

@@ -4,9 +4,10 @@ import os
 import subprocess
 import sys
 
-from conftest import execute_notebook
-
-from conftest import ROOT  # noqa: E402
+from conftest import (
+    ROOT,  # noqa: E402
+    execute_notebook,
+)
 
 
 def test_quickstart_script():

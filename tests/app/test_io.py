@@ -11,11 +11,10 @@ import xml.etree.ElementTree as ET
 import h5py
 import numpy as np
 import pytest
+from conftest import ROOT  # noqa: E402
 
 from jvortex.app import io, runfile
 from jvortex.app.runner import chunking, output_spec, run_setup
-
-from conftest import ROOT  # noqa: E402
 
 
 def _dkt(steps=180):

@@ -4,9 +4,10 @@ import math
 import os
 import re
 
-from conftest import execute_notebook
-
-from conftest import ROOT  # noqa: E402
+from conftest import (
+    ROOT,  # noqa: E402
+    execute_notebook,
+)
 
 
 def _run(name):

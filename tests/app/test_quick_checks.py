@@ -24,10 +24,10 @@ import jvortex.app.runner as runner
 import jvortex.solver.config as config_module
 import jvortex.solver.simulation as simulate_module
 import jvortex.solver.stages as stages
-from jvortex.core.poisson import VelocitySolver
-from jvortex.app.cli import main
 from jvortex.app.cases import get_case, lamb_oseen, taylor_green
+from jvortex.app.cli import main
 from jvortex.app.runner import SimulationError
+from jvortex.core.poisson import VelocitySolver
 
 
 def _clear_caches():

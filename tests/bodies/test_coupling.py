@@ -7,8 +7,8 @@ import pytest
 
 import jvortex as jv
 from jvortex.bodies import motions, shapes
-from jvortex.bodies.motions import Body, Fixed, Free
 from jvortex.bodies.coupling import project, update_velocity
+from jvortex.bodies.motions import Body, Fixed, Free
 
 
 def _free(position, radius=0.5, **kw):

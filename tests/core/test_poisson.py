@@ -5,9 +5,9 @@ import math
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import smooth_periodic_field
 
 import jvortex as jv
-from conftest import smooth_periodic_field
 
 
 def modes_2d(grid, rng, n_modes=5, kmax=5):

@@ -38,9 +38,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import smooth_periodic_field
 
 import jvortex as jv
-from conftest import smooth_periodic_field
 from jvortex.bodies.shapes import NACA, Circle, Ellipse, FourierStar, Transformed
 
 N_STEPS = 50

@@ -10,9 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import smooth_periodic_field
 
 import jvortex as jv
-from conftest import smooth_periodic_field
 
 TWO_PI = 2 * math.pi
 G16 = jv.Grid((16, 16), 0.0, TWO_PI)

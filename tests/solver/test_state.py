@@ -52,7 +52,8 @@ def test_a_prescribed_motion_is_read_at_the_exact_time():
     state = jv.init_state(cfg, jnp.zeros(grid.shape, jnp.float32), bodies=p.bodies)
     step = jax.jit(jv.make_step(cfg))
     # the motion stage alone (5,000 full steps are not needed to test the clock): scan the step's motion
-    from jvortex.solver import config as C, stages
+    from jvortex.solver import config as C
+    from jvortex.solver import stages
 
     advance = stages.make_motion_stage(cfg, C.operators(cfg))
     final = jax.jit(lambda s: jax.lax.fori_loop(0, 5000, lambda i, s: advance(s, p), s))(state)

@@ -16,13 +16,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import ROOT  # noqa: E402
 
 import jvortex as jv
-from jvortex.workflows import ensemble as ens
 from jvortex.bodies.motions import Free
 from jvortex.bodies.shapes import Circle, Ellipse, FourierStar
+from jvortex.workflows import ensemble as ens
 
-from conftest import ROOT  # noqa: E402
 G16 = jv.Grid((16, 16), 0.0, 2 * math.pi)
 CFG = jv.Config(G16, kernel="linear", scheme="euler", max_shift=1)
 CENTRE = jnp.array([math.pi, math.pi])

@@ -10,12 +10,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import (
+    ROOT,  # noqa: E402
+    execute_notebook,
+)
 
-from conftest import execute_notebook
-from jvortex.workflows import optimize as opt
 from jvortex.bodies.shapes import FourierStar
-
-from conftest import ROOT  # noqa: E402
+from jvortex.workflows import optimize as opt
 
 
 def _radius(shape, n=4096):

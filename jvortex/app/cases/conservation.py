@@ -23,9 +23,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.core.grid import Grid
-from jvortex.app.plotting import figure, save
 from jvortex.app.cases.base import Case, Check, Setup, Validation, x64
+from jvortex.app.plotting import figure, save
+from jvortex.core.grid import Grid
 
 CITATION = ("Conservation of circulation and linear impulse for the Euler/Navier-Stokes equations in free space "
             "(Saffman 1992, Vortex Dynamics, ch. 3); tolerances from the issue: 1e-10 and 1e-6 relative.")

@@ -13,9 +13,9 @@ import os
 import numpy as np
 
 from jvortex import solver
-from jvortex.app.plotting import figure, save
 from jvortex.app.cases import taylor_green
 from jvortex.app.cases.base import Case, Check, Validation, x64
+from jvortex.app.plotting import figure, save
 
 CITATION = taylor_green.CITATION + " Kernel orders: Monaghan (1985) for M4'; Cottet et al. (2014), ESAIM: M2AN 48, for Λ4,2 and Λ6,4."
 

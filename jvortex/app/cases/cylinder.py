@@ -21,11 +21,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
+from jvortex.app.cases.base import Setup, steps_for
 from jvortex.bodies.motions import Body, Fixed, Oscillating
+from jvortex.bodies.shapes import Circle
 from jvortex.core.diagnostics import force_coefficients, impulse, impulse_force
 from jvortex.core.grid import Grid
-from jvortex.bodies.shapes import Circle
-from jvortex.app.cases.base import Setup, steps_for
 
 DEFAULTS = {
     "re": 550.0,

@@ -18,10 +18,10 @@ import os
 
 import numpy as np
 
-from jvortex.app.plotting import figure, plot_vorticity, save
-from jvortex.app.runner import run_setup
 from jvortex.app.cases import cylinder
 from jvortex.app.cases.base import Case, Check, Validation
+from jvortex.app.plotting import figure, plot_vorticity, save
+from jvortex.app.runner import run_setup
 
 CITATION = (
     "P. Koumoutsakos & A. Leonard (1995), High-resolution simulations of the flow around an impulsively started "

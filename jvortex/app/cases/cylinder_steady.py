@@ -21,11 +21,11 @@ import os
 import jax.numpy as jnp
 import numpy as np
 
+from jvortex.app.cases import cylinder
+from jvortex.app.cases.base import Case, Check, Validation
 from jvortex.app.plotting import figure, plot_vorticity, save
 from jvortex.app.runner import run_setup
 from jvortex.solver import operators
-from jvortex.app.cases import cylinder
-from jvortex.app.cases.base import Case, Check, Validation
 
 CITATION = (
     "Linnick & Fasel (2005), J. Comput. Phys. 206, 157-188; Taira & Colonius (2007), J. Comput. Phys. 225, "

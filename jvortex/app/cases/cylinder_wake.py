@@ -19,11 +19,11 @@ import os
 
 import numpy as np
 
-from jvortex.core.diagnostics import force_coefficients, strouhal
-from jvortex.app.plotting import figure, plot_vorticity, save
-from jvortex.app.runner import run_setup
 from jvortex.app.cases import cylinder
 from jvortex.app.cases.base import Case, Check, Validation
+from jvortex.app.plotting import figure, plot_vorticity, save
+from jvortex.app.runner import run_setup
+from jvortex.core.diagnostics import force_coefficients, strouhal
 
 CITATION = ("Liu, Zheng & Sung (1998), J. Comput. Phys. 139, 35-57; Williamson (1996), Annu. Rev. Fluid Mech. 28, "
             "477-539; Braza, Chassaing & Ha Minh (1986), J. Fluid Mech. 165, 79-130.")

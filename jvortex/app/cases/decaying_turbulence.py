@@ -65,10 +65,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.core.grid import Grid
+from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for, x64
 from jvortex.app.interop import filtered_vorticity, spectral_resample, to_jax_cfd_grid
 from jvortex.app.plotting import figure, save, vorticity_image
-from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for, x64
+from jvortex.core.grid import Grid
 
 CITATION = (
     "Reference: jax-cfd pseudo-spectral Navier-Stokes (Crank-Nicolson RK4, 2/3 dealiasing) at 2x resolution. "

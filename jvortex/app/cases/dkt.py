@@ -22,10 +22,10 @@ import os
 
 import numpy as np
 
-from jvortex.app.plotting import bodies_now, figure, plot_trajectories, save
-from jvortex.app.runner import run_setup
 from jvortex.app.cases import sedimentation
 from jvortex.app.cases.base import Case, Check, Validation
+from jvortex.app.plotting import bodies_now, figure, plot_trajectories, save
+from jvortex.app.runner import run_setup
 
 CITATION = ("Uhlmann (2005), J. Comput. Phys. 209, 448-476; Koblitz, Lovett, Nikiforakis & Henshaw (2017), "
             "J. Comput. Phys. 343, 414-431 (setup); Glowinski et al. (2001), J. Comput. Phys. 169, 363-426")

@@ -23,11 +23,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jvortex.bodies import levelset
-from jvortex.core.grid import Grid
-from jvortex.app.plotting import figure, save
-from jvortex.bodies.shapes import Ellipse, Transformed
 from jvortex.app.cases.base import Case, Check, Validation, x64
+from jvortex.app.plotting import figure, save
+from jvortex.bodies import levelset
+from jvortex.bodies.shapes import Ellipse, Transformed
+from jvortex.core.grid import Grid
 
 CITATION = (
     "G.-H. Cottet, lecture notes on vortex methods and immersed boundaries (the seed document), table "

@@ -26,12 +26,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.bodies.motions import Body, Free, Sliding
-from jvortex.core.grid import Grid
+from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
 from jvortex.app.plotting import bodies_now, figure, plot_trajectories, save
 from jvortex.app.runner import run_setup
+from jvortex.bodies.motions import Body, Free, Sliding
 from jvortex.bodies.shapes import Box, Circle
-from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
+from jvortex.core.grid import Grid
 
 CITATION = ("Jeffery (1922), Proc. R. Soc. A 102, 161-179 (Stokes limit: Omega = -gamma_dot / 2); "
             "Ding & Aidun (2000), J. Fluid Mech. 423, 317-344")

@@ -29,9 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.core.grid import Grid
-from jvortex.app.plotting import figure, save
 from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
+from jvortex.app.plotting import figure, save
+from jvortex.core.grid import Grid
 
 CITATION = "C. W. Oseen (1912), Ark. Mat. Astron. Fys. 7; H. Lamb (1932), Hydrodynamics, 6th ed., §334a (exact solution)."
 

@@ -21,10 +21,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.bodies.motions import Body, Fixed, Free
-from jvortex.core.grid import Grid
-from jvortex.bodies.shapes import Box, Circle, Difference
 from jvortex.app.cases.base import Setup, steps_for
+from jvortex.bodies.motions import Body, Fixed, Free
+from jvortex.bodies.shapes import Box, Circle, Difference
+from jvortex.core.grid import Grid
 
 DEFAULTS = {
     "d": 0.25,

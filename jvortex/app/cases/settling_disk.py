@@ -31,10 +31,10 @@ import os
 
 import numpy as np
 
-from jvortex.app.plotting import bodies_now, figure, plot_trajectories, save
-from jvortex.app.runner import run_setup
 from jvortex.app.cases import sedimentation
 from jvortex.app.cases.base import Case, Check, Validation
+from jvortex.app.plotting import bodies_now, figure, plot_trajectories, save
+from jvortex.app.runner import run_setup
 
 CITATION = ("Glowinski, Pan, Hesla, Joseph & Periaux (2001), J. Comput. Phys. 169, 363-426; Wan & Turek (2006), "
             "Int. J. Numer. Meth. Fluids 51, 531-566 (values as quoted in docs/references/free_bodies.md); "

@@ -26,9 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.core.grid import Grid
-from jvortex.app.plotting import figure, save
 from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
+from jvortex.app.plotting import figure, save
+from jvortex.core.grid import Grid
 
 CITATION = "G. I. Taylor & A. E. Green (1937), Proc. R. Soc. Lond. A 158, 499-521 (exact solution)."
 

@@ -20,9 +20,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.core.grid import Grid
-from jvortex.app.plotting import figure, save
 from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
+from jvortex.app.plotting import figure, save
+from jvortex.core.grid import Grid
 
 CITATION = "Lamb-Oseen vortex (Oseen 1912; Lamb 1932) translated by a uniform stream (Galilean invariance)."
 

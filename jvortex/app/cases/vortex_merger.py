@@ -14,8 +14,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.core.grid import Grid
 from jvortex.app.cases.base import Case, Setup, steps_for
+from jvortex.core.grid import Grid
 
 
 def setup(p) -> Setup:

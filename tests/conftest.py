@@ -1,18 +1,43 @@
-"""Shared test setup: float64 everywhere, small hypothesis budgets."""
+"""Shared test setup: float32 (the package default) unless a test is marked ``x64``; small hypothesis budgets.
+
+The default suite runs in the precision users run: ``jax_enable_x64`` off, float32 tolerances. A test whose
+check is below float32 round-off (gradients against finite differences, invariants to 1e-10, convergence
+slopes) is marked ``@pytest.mark.x64`` (a module entirely in float64 sets ``pytestmark = pytest.mark.x64``);
+the precision is set before the test's fixtures are built and restored after its teardown, so a
+module-scoped fixture is built in the precision of the first test that uses it (keep such a module in one
+precision). Inside a test, ``jvortex.app.cases.base.x64(enabled)`` switches for a block.
+"""
+
+import os
 
 import jax
-
-jax.config.update("jax_enable_x64", True)
-
-import os  # noqa: E402
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-from hypothesis import settings  # noqa: E402
+import numpy as np
+import pytest
+from hypothesis import settings
 
 # JAX compiles on first call, so per-example timing is meaningless: no deadline.
 settings.register_profile("jvortex", deadline=None, max_examples=25, derandomize=True, database=None)
 settings.load_profile("jvortex")
+
+
+_X64_BEFORE = pytest.StashKey[bool]()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """Set the precision of ``item`` before any of its fixtures are set up."""
+    item.stash[_X64_BEFORE] = bool(jax.config.jax_enable_x64)
+    jax.config.update("jax_enable_x64", item.get_closest_marker("x64") is not None)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item, nextitem):
+    """Restore the precision that was on before ``item`` (after its fixtures' teardown)."""
+    jax.config.update("jax_enable_x64", item.stash.get(_X64_BEFORE, False))
+
+
+#: float32 machine epsilon (2**-23, about 1.19e-7): the float32 tolerances of the suite are multiples of it
+EPS32 = float(np.finfo(np.float32).eps)
 
 
 #: the repository root (examples, notebooks and docs live there)

@@ -1,4 +1,9 @@
-"""Remeshing kernels: interpolation, moments, smoothness, and re-derivation from their defining conditions."""
+"""Remeshing kernels: interpolation, moments, smoothness, and re-derivation from their defining conditions.
+
+The identities that define the kernels (moments to 1e-11, the coefficients re-derived to 1e-9, smoothness
+probed 1e-9 from the knots) are checked in float64 (``x64``); the values the solver uses are checked in
+float32 (``test_float32_values_within_horner_bound``).
+"""
 
 import functools
 import math
@@ -10,6 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 import jvortex as jv
+from conftest import EPS32
 
 NAMES = ["linear", "m4p", "lambda42", "lambda64"]
 # name -> (smoothness r, moment order, half support)
@@ -51,6 +57,7 @@ def test_metadata(name):
     assert all(len(p) == 2 * r + 2 for p in k.pieces)
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("name", NAMES)
 def test_moments_preserved_at_random_points(name):
     k = jv.get_kernel(name)
@@ -59,6 +66,7 @@ def test_moments_preserved_at_random_points(name):
         np.testing.assert_allclose(moment(k, x, m), 1.0 if m == 0 else 0.0, atol=1e-11, err_msg=f"moment {m}")
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("name", NAMES)
 @given(x=st.floats(-5, 5, allow_nan=False))
 def test_moments_hypothesis(name, x):
@@ -113,6 +121,7 @@ def test_smoothness_at_knots(name):
             assert abs(poly_derivative(pieces[0], 0.0, n)) < 1e-12, n
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("name", ["m4p", "lambda42", "lambda64"])
 def test_smoothness_by_autodiff(name):
     """The r-th derivative of W (by jax.grad) does not jump across the knots."""
@@ -179,6 +188,7 @@ def derive_kernel(r, order, hs):
     return sol.reshape(hs, nc)
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("name", ["m4p", "lambda42", "lambda64"])
 def test_rederive_coefficients(name):
     r, order, hs = SPEC[name]
@@ -196,8 +206,32 @@ def test_rederive_coefficients(name):
 
 def test_linear_is_hat():
     k = jv.get_kernel("linear")
-    x = np.linspace(-2, 2, 81)
-    np.testing.assert_allclose(np.asarray(k(x)), np.maximum(0, 1 - np.abs(x)), atol=1e-15)
+    x = np.linspace(-2, 2, 81).astype(np.float32).astype(float)  # the float32 points the kernel sees
+    # float32: 1 - |x| rounded once (half an ulp of 1)
+    np.testing.assert_allclose(np.asarray(k(x)), np.maximum(0, 1 - np.abs(x)), atol=EPS32)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_float32_values_within_horner_bound(name):
+    """W(x) evaluated in float32 against the pieces evaluated in float64 at the same (float32) points.
+
+    Horner's scheme of degree n in the local coordinate t = |x| - k (exact in float32) in [0, 1) errs by at most
+    2 n u sum_c |a_c| (u = EPS32 / 2, Higham 2002, eq. 5.3): 5e-7 for M4', 3e-4 for lambda64, whose pieces have
+    large alternating coefficients (measured: 1e-7 and 5e-6).
+    """
+    k = jv.get_kernel(name)
+    hs = k.half_support
+    x = np.random.default_rng(2).uniform(-hs - 0.5, hs + 0.5, 4000).astype(np.float32)
+    got = np.asarray(k(x))
+    assert got.dtype == np.float32
+    a = np.abs(x.astype(float))
+    ref = np.zeros_like(a)
+    for i, p in enumerate(k.pieces):
+        sel = (a >= i) & (a < i + 1)
+        ref[sel] = np.polynomial.polynomial.polyval(a[sel] - i, p)
+    n = len(k.pieces[0]) - 1
+    bound = 2 * n * (EPS32 / 2) * max(sum(abs(c) for c in p) for p in k.pieces)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=bound)
 
 
 def test_aliases_and_passthrough():

@@ -6,7 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 
 import jvortex as jv
+from conftest import EPS32
 from jvortex.core.operators import wavenumbers
+
+# float32 tolerances: a spectral operator is a forward and an inverse FFT, each ~log2(N) ulp of the field's
+# largest value (N <= 1024 points here), so 16 ulp of the scale; a finite-difference stencil of rounded values
+# errs by ~(sum of its |weights|) ulp of the field over h.
+FFT32 = 16 * EPS32
 
 
 def test_wavenumbers():
@@ -32,12 +38,12 @@ def test_spectral_gradient_exact():
     grad = jv.make_gradient(g)
     d = grad(jnp.asarray(f))
     assert d.shape == (2,) + g.shape
-    np.testing.assert_allclose(d[0], fx, atol=1e-12 * np.max(np.abs(fx)))
-    np.testing.assert_allclose(d[1], fy, atol=1e-12 * np.max(np.abs(fy)))
+    np.testing.assert_allclose(d[0], fx, atol=FFT32 * np.max(np.abs(fx)))
+    np.testing.assert_allclose(d[1], fy, atol=FFT32 * np.max(np.abs(fy)))
     # leading axes: (components, ndim, *shape)
     dd = grad(jnp.stack([jnp.asarray(f), 2 * jnp.asarray(f)]))
     assert dd.shape == (2, 2) + g.shape
-    np.testing.assert_allclose(dd[1], 2 * d, atol=1e-12)
+    np.testing.assert_allclose(dd[1], 2 * d, atol=FFT32 * np.max(np.abs(fx)))
 
 
 def test_spectral_gradient_kills_nyquist():
@@ -91,7 +97,9 @@ def test_fd_gradient_mixed_periodic_axis():
     h = g.h
     # the periodic axis wraps: the fourth-order stencil on sin x has error exactly (1 - (8 sin h - sin 2h)/(6h))
     factor = (8 * np.sin(h) - np.sin(2 * h)) / (6 * h)
-    np.testing.assert_allclose(d[0], factor * np.cos(x) * np.exp(-2 * y**2), atol=1e-13)
+    # float32: the stencil's weights sum to 18/12 in |f| over h (the inputs and the reference both rounded)
+    fd32 = 4 * EPS32 * np.max(np.abs(f)) / h
+    np.testing.assert_allclose(d[0], factor * np.cos(x) * np.exp(-2 * y**2), atol=fd32)
     # the unbounded axis: the same stencil with cubic-extrapolated ghosts
     lo1 = 4 * f[:, 0] - 6 * f[:, 1] + 4 * f[:, 2] - f[:, 3]
     lo2 = 4 * lo1 - 6 * f[:, 0] + 4 * f[:, 1] - f[:, 2]
@@ -99,7 +107,7 @@ def test_fd_gradient_mixed_periodic_axis():
     hi2 = 4 * hi1 - 6 * f[:, -1] + 4 * f[:, -2] - f[:, -3]
     p = np.concatenate([lo2[:, None], lo1[:, None], f, hi1[:, None], hi2[:, None]], axis=1)
     ref = (8 * (p[:, 3:-1] - p[:, 1:-3]) - (p[:, 4:] - p[:, :-4])) / (12 * h)
-    np.testing.assert_allclose(d[1], ref, atol=1e-13)
+    np.testing.assert_allclose(d[1], ref, atol=fd32)
 
 
 def test_periodic_diffusion_exact():
@@ -107,7 +115,7 @@ def test_periodic_diffusion_exact():
     x, y = g.mesh()
     f = np.sin(2 * x) * np.cos(3 * y) + 0.5
     out = jv.make_diffusion(g)(jnp.asarray(f), 0.07)
-    np.testing.assert_allclose(out, np.sin(2 * x) * np.cos(3 * y) * np.exp(-13 * 0.07) + 0.5, atol=1e-13)
+    np.testing.assert_allclose(out, np.sin(2 * x) * np.cos(3 * y) * np.exp(-13 * 0.07) + 0.5, atol=FFT32 * 1.5)
 
 
 def test_periodic_diffusion_3d_components():
@@ -125,7 +133,8 @@ def test_unbounded_diffusion_explicit_step():
     pad = np.pad(f, 1)
     lap = pad[2:, 1:-1] + pad[:-2, 1:-1] + pad[1:-1, 2:] + pad[1:-1, :-2] - 4 * f
     out = jv.make_diffusion(g)(jnp.asarray(f), c * g.h**2)
-    np.testing.assert_allclose(out, f + c * lap, atol=1e-13)
+    # float32: f + c (5-point sum) with c = 0.1: (1 + 8 c) ulp of max |f| (the input and the sum rounded)
+    np.testing.assert_allclose(out, f + c * lap, atol=4 * EPS32 * np.max(np.abs(f)))
 
 
 def test_unbounded_diffusion_of_gaussian():
@@ -152,4 +161,5 @@ def test_mixed_diffusion():
     fy = np.exp(-2 * y**2)
     pad = np.pad(fy, ((0, 0), (1, 1)))
     ref_y = fy + 1e-4 / g.h**2 * (pad[:, 2:] - 2 * fy + pad[:, :-2])
-    np.testing.assert_allclose(out, np.cos(2 * x) * np.exp(-4e-4) * ref_y, atol=1e-13)
+    # float32: an FFT pair along x and a 3-point stencil (weights ~1) along y, of a field of max 1
+    np.testing.assert_allclose(out, np.cos(2 * x) * np.exp(-4e-4) * ref_y, atol=FFT32)

@@ -7,7 +7,11 @@ import numpy as np
 import pytest
 
 import jvortex as jv
-from conftest import smooth_periodic_field
+from conftest import EPS32, smooth_periodic_field
+
+# float32 tolerance of the spectral solver: the rounded input, a forward and an inverse FFT (~log2(N) ulp each,
+# N <= 4096) and a gradient for the checks that differentiate the result: 64 ulp of the field's largest value.
+SPECTRAL32 = 64 * EPS32
 
 
 def modes_2d(grid, rng, n_modes=5, kmax=5):
@@ -42,7 +46,7 @@ def test_periodic_2d_exact_for_fourier_modes(grid, rng):
     omega, u = modes_2d(grid, rng)
     got = jv.make_velocity_solver(grid)(jnp.asarray(omega))
     assert got.shape == (2,) + grid.shape
-    np.testing.assert_allclose(got, u, atol=1e-12 * np.max(np.abs(u)))
+    np.testing.assert_allclose(got, u, atol=SPECTRAL32 * np.max(np.abs(u)))
 
 
 def test_periodic_2d_divergence_free(rng):
@@ -52,8 +56,9 @@ def test_periodic_2d_divergence_free(rng):
     gu = jv.make_gradient(g)(u)  # gu[i, j] = d_j u_i
     assert gu.shape == (2, 2) + g.shape
     div = gu[0, 0] + gu[1, 1]
-    assert float(jnp.max(jnp.abs(div))) < 1e-12 * float(jnp.max(jnp.abs(gu)))
-    assert abs(float(jnp.mean(u[0]))) < 1e-14 and abs(float(jnp.mean(u[1]))) < 1e-14
+    assert float(jnp.max(jnp.abs(div))) < SPECTRAL32 * float(jnp.max(jnp.abs(gu)))
+    umax = float(jnp.max(jnp.abs(u)))
+    assert abs(float(jnp.mean(u[0]))) < SPECTRAL32 * umax and abs(float(jnp.mean(u[1]))) < SPECTRAL32 * umax
 
 
 def test_periodic_2d_curl_recovers_vorticity(rng):
@@ -62,14 +67,16 @@ def test_periodic_2d_curl_recovers_vorticity(rng):
     omega -= omega.mean()
     u = jv.make_velocity_solver(g)(jnp.asarray(omega))
     gu = jv.make_gradient(g)(u)
-    np.testing.assert_allclose(gu[1, 0] - gu[0, 1], omega, atol=1e-12 * np.max(np.abs(omega)))
+    np.testing.assert_allclose(gu[1, 0] - gu[0, 1], omega, atol=SPECTRAL32 * np.max(np.abs(omega)))
 
 
 def test_periodic_2d_mean_is_ignored(rng):
     g = jv.Grid((16, 16), 0.0, 2 * math.pi)
     omega = smooth_periodic_field(g, rng)
     v = jv.make_velocity_solver(g)
-    np.testing.assert_allclose(v(jnp.asarray(omega + 3.0)), v(jnp.asarray(omega)), atol=1e-13)
+    # float32: omega + 3 is rounded at the ulp of |omega + 3|, which the solver carries into u
+    np.testing.assert_allclose(v(jnp.asarray(omega + 3.0)), v(jnp.asarray(omega)),
+                               atol=SPECTRAL32 * np.max(np.abs(omega + 3.0)))
 
 
 def test_periodic_3d_abc_flow_is_its_own_vorticity():
@@ -79,7 +86,7 @@ def test_periodic_3d_abc_flow_is_its_own_vorticity():
     A, B, C = 1.0, 0.7, 0.4
     u = np.stack([A * np.sin(z) + C * np.cos(y), B * np.sin(x) + A * np.cos(z), C * np.sin(y) + B * np.cos(x)])
     got = jv.make_velocity_solver(g)(jnp.asarray(u))
-    np.testing.assert_allclose(got, u, atol=1e-12)
+    np.testing.assert_allclose(got, u, atol=SPECTRAL32 * np.max(np.abs(u)))
 
 
 def test_periodic_3d_curl_of_velocity_is_vorticity(rng):
@@ -95,9 +102,9 @@ def test_periodic_3d_curl_of_velocity_is_vorticity(rng):
     u = jv.make_velocity_solver(g)(omega)
     assert u.shape == (3,) + g.shape
     scale = float(jnp.max(jnp.abs(omega)))
-    np.testing.assert_allclose(curl(u), omega, atol=1e-12 * scale)
+    np.testing.assert_allclose(curl(u), omega, atol=SPECTRAL32 * scale)
     d = grad(u)
-    assert float(jnp.max(jnp.abs(d[0, 0] + d[1, 1] + d[2, 2]))) < 1e-12 * scale
+    assert float(jnp.max(jnp.abs(d[0, 0] + d[1, 1] + d[2, 2]))) < SPECTRAL32 * scale
 
 
 def gaussian_vortex(grid, s=0.3, gamma=1.7):
@@ -132,7 +139,9 @@ def test_unbounded_2d_far_field_is_point_vortex():
     got = np.asarray(jv.make_velocity_solver(g)(jnp.asarray(omega)))
     x, y = g.mesh()
     far = np.hypot(x, y) > 1.5
-    np.testing.assert_allclose(got[:, far], u[:, far], rtol=1e-8, atol=1e-10)
+    # float32: the zero-padded FFT convolution (128^2) errs by ~SPECTRAL32 of the largest velocity everywhere;
+    # a periodic image would be off by ~1e-2 of the far-field velocity
+    np.testing.assert_allclose(got[:, far], u[:, far], rtol=0, atol=SPECTRAL32 * np.max(np.abs(u)))
 
 
 def curl_z_gaussian(grid, s=0.5):
@@ -197,7 +206,9 @@ def test_bad_unbounded_options():
             jv.make_velocity_solver(g, sigma=sigma)
 
 
+@pytest.mark.x64
 def test_float32_in_float32_out():
+    """With x64 on, float32 vorticity gives a float32 velocity that matches the float64 one."""
     for boundary in ("periodic", "unbounded"):
         g = jv.Grid((16, 16), -1.0, 1.0, boundary)
         omega, _ = gaussian_vortex(g)

@@ -1,4 +1,9 @@
-"""Particle <-> grid remeshing and interpolation, stencil and scatter forms."""
+"""Particle <-> grid remeshing and interpolation, stencil and scatter forms.
+
+Agreement checks (against direct sums, between the two forms, transposes, exactness for polynomials) run in
+float32 with the tolerance ``TOL32``; the invariants (total and moments to 1e-12) and the derivative checks
+against finite differences run in float64 (``x64``).
+"""
 
 import functools
 import math
@@ -9,12 +14,18 @@ import numpy as np
 import pytest
 
 import jvortex as jv
+from conftest import EPS32
 from jvortex.core.remesh import stencil_overflow
 
 KERNELS = ["linear", "m4p", "lambda42", "lambda64"]
 METHODS = ["stencil", "scatter"]
 PERIODIC = jv.Grid((16, 16), (0.0, 0.0), (2 * math.pi, 2 * math.pi), "periodic")
 UNBOUNDED = jv.Grid((24, 24), (-1.0, -1.0), (1.0, 1.0), "unbounded")
+# float32 tolerance of a kernel-weighted sum, relative to the field's largest value: the particle positions (up to
+# ~20 cells from the origin) are rounded to float32, which moves each weight by ~20 ulp of its slope, and up to 64
+# terms add their rounding; lambda64's float32 weights are themselves off by up to ~40 ulp (test_kernels). 128 ulp
+# bounds all of it (measured: at most ~40 ulp, lambda64); an error of the method is 1e-3 or more.
+TOL32 = 128 * EPS32
 
 
 @functools.lru_cache(maxsize=None)
@@ -65,8 +76,9 @@ def test_matches_direct_sum_periodic(kernel, method, rng):
     q = jnp.asarray(rng.standard_normal(PERIODIC.shape))
     disp = random_disp(PERIODIC, rng, bulk=(3.0, -2.0))
     rem, interp = remesher(PERIODIC, kernel, method)
-    np.testing.assert_allclose(rem(q, disp), brute_remesh(PERIODIC, kernel, q, disp), atol=1e-12)
-    np.testing.assert_allclose(interp(q, disp), brute_interp(PERIODIC, kernel, q, disp), atol=1e-12)
+    atol = TOL32 * float(jnp.max(jnp.abs(q)))
+    np.testing.assert_allclose(rem(q, disp), brute_remesh(PERIODIC, kernel, q, disp), atol=atol)
+    np.testing.assert_allclose(interp(q, disp), brute_interp(PERIODIC, kernel, q, disp), atol=atol)
 
 
 @pytest.mark.parametrize("kernel", ["m4p", "lambda64"])
@@ -76,8 +88,9 @@ def test_matches_direct_sum_unbounded(kernel, method, rng):
     q = jnp.asarray(rng.standard_normal(UNBOUNDED.shape))
     disp = random_disp(UNBOUNDED, rng)
     rem, interp = remesher(UNBOUNDED, kernel, method)
-    np.testing.assert_allclose(rem(q, disp), brute_remesh(UNBOUNDED, kernel, q, disp), atol=1e-12)
-    np.testing.assert_allclose(interp(q, disp), brute_interp(UNBOUNDED, kernel, q, disp), atol=1e-12)
+    atol = TOL32 * float(jnp.max(jnp.abs(q)))
+    np.testing.assert_allclose(rem(q, disp), brute_remesh(UNBOUNDED, kernel, q, disp), atol=atol)
+    np.testing.assert_allclose(interp(q, disp), brute_interp(UNBOUNDED, kernel, q, disp), atol=atol)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -87,10 +100,12 @@ def test_matches_direct_sum_unbounded_bulk_shift(method, rng):
     q = jnp.asarray(rng.standard_normal(UNBOUNDED.shape))
     disp = random_disp(UNBOUNDED, rng, amplitude=0.4, bulk=(3.0, -2.0))
     rem, interp = remesher(UNBOUNDED, "m4p", method)
-    np.testing.assert_allclose(rem(q, disp), brute_remesh(UNBOUNDED, "m4p", q, disp), atol=1e-12)
-    np.testing.assert_allclose(interp(q, disp), brute_interp(UNBOUNDED, "m4p", q, disp), atol=1e-12)
+    atol = TOL32 * float(jnp.max(jnp.abs(q)))
+    np.testing.assert_allclose(rem(q, disp), brute_remesh(UNBOUNDED, "m4p", q, disp), atol=atol)
+    np.testing.assert_allclose(interp(q, disp), brute_interp(UNBOUNDED, "m4p", q, disp), atol=atol)
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("method", METHODS)
 def test_conserves_total(kernel, method, rng):
@@ -101,6 +116,7 @@ def test_conserves_total(kernel, method, rng):
     assert abs(float(jnp.sum(out)) - float(jnp.sum(q))) < 1e-12 * float(jnp.sum(jnp.abs(q)))
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("method", METHODS)
 def test_conserves_moments_compact_field(kernel, method, rng):
@@ -131,8 +147,9 @@ def test_stencil_equals_scatter(kernel, rng):
     disp = random_disp(PERIODIC, rng, amplitude=1.9, bulk=(1.0, 0.0))
     rs, is_ = remesher(PERIODIC, kernel, "stencil")
     rc, ic = remesher(PERIODIC, kernel, "scatter")
-    np.testing.assert_allclose(rs(q, disp), rc(q, disp), atol=1e-12)
-    np.testing.assert_allclose(is_(q, disp), ic(q, disp), atol=1e-12)
+    atol = TOL32 * float(jnp.max(jnp.abs(q)))
+    np.testing.assert_allclose(rs(q, disp), rc(q, disp), atol=atol)
+    np.testing.assert_allclose(is_(q, disp), ic(q, disp), atol=atol)
     out = rs(q, disp)
     assert out.shape == q.shape
     np.testing.assert_allclose(out[1], rs(q[1], disp), atol=1e-14)
@@ -149,7 +166,7 @@ def test_interpolate_is_transpose_of_remesh(grid, kernel, method, rng):
     rem, interp = remesher(grid, kernel, method)
     lhs = float(jnp.vdot(rem(q, disp), f))
     rhs = float(jnp.vdot(q, interp(f, disp)))
-    assert abs(lhs - rhs) < 1e-12 * float(jnp.sum(jnp.abs(q)) * jnp.max(jnp.abs(f)))
+    assert abs(lhs - rhs) < TOL32 * float(jnp.sum(jnp.abs(q)) * jnp.max(jnp.abs(f)))
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -167,7 +184,7 @@ def test_interpolation_exact_for_polynomials(kernel, method, rng):
     exact = np.polynomial.polynomial.polyval2d(xp, yp, c)
     m = jv.get_kernel(kernel).half_support + 2
     inner = (slice(m, -m), slice(m, -m))
-    np.testing.assert_allclose(out[inner], exact[inner], atol=1e-11 * np.max(np.abs(f)))
+    np.testing.assert_allclose(out[inner], exact[inner], atol=TOL32 * np.max(np.abs(f)))
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -200,7 +217,7 @@ def test_large_uniform_displacement(kernel, rng):
     assert not bool(stencil_overflow(g, disp, 2))
     for method in METHODS:
         rem, _ = remesher(g, kernel, method)
-        np.testing.assert_allclose(rem(q, disp), ref, atol=1e-12, err_msg=method)
+        np.testing.assert_allclose(rem(q, disp), ref, atol=TOL32 * float(jnp.max(jnp.abs(q))), err_msg=method)
 
 
 def check_gradient(kernel, method, max_shift, rng):
@@ -227,6 +244,7 @@ def check_gradient(kernel, method, max_shift, rng):
     np.testing.assert_allclose(float(jnp.vdot(gd, dd)), float(fd_d), rtol=1e-6)
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("method,max_shift", [("stencil", 1), ("scatter", 2)])
 def test_gradient_matches_finite_differences(method, max_shift, rng):
     """d/d(strengths) and d/d(positions) of a scalar of remesh and interpolate, m4p."""
@@ -234,12 +252,14 @@ def test_gradient_matches_finite_differences(method, max_shift, rng):
 
 
 @pytest.mark.slow
+@pytest.mark.x64
 @pytest.mark.parametrize("kernel", ["linear", "lambda42", "lambda64"])
 @pytest.mark.parametrize("method", METHODS)
 def test_gradient_matches_finite_differences_all_kernels(kernel, method, rng):
     check_gradient(kernel, method, 2, rng)
 
 
+@pytest.mark.x64
 def test_3d_periodic_conservation_and_agreement(rng):
     g = jv.Grid((8, 8, 8), 0.0, 1.0, "periodic")
     q = jnp.asarray(rng.standard_normal(g.shape))
@@ -251,8 +271,10 @@ def test_3d_periodic_conservation_and_agreement(rng):
     assert abs(float(jnp.sum(ra) - jnp.sum(q))) < 1e-12 * float(jnp.sum(jnp.abs(q)))
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("method", METHODS)
 def test_float32_stays_float32(method, rng):
+    """With x64 on, float32 strengths and displacements stay float32 (in float32 mode this would be vacuous)."""
     q = jnp.asarray(rng.standard_normal(PERIODIC.shape), jnp.float32)
     disp = random_disp(PERIODIC, rng).astype(jnp.float32)
     rem, interp = remesher(PERIODIC, "m4p", method)
@@ -313,6 +335,7 @@ def directional_pair(grid, rng, lead=(), amplitude=1.4, bulk=(0.0, 0.0)):
     return q, disp, dq, dd
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_kernel_derivative_matches_finite_differences(kernel, rng):
     """W^(m) against central differences of W^(m-1), away from the knots; jax.grad of W is W'."""
@@ -327,6 +350,7 @@ def test_kernel_derivative_matches_finite_differences(kernel, rng):
     np.testing.assert_array_equal(np.asarray(k.derivative(x, 0)), np.asarray(k(x)))
 
 
+@pytest.mark.x64  # the one-sided limits are probed 1e-9 from the knots: float32 rounds them onto the knot
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_kernel_derivative_at_knots(kernel):
     """At interior knots (integer |x| < half_support, where particles sit before they move) W' and W''
@@ -354,6 +378,7 @@ def test_kernel_derivative_order_validation():
             k.derivative(0.3, bad)
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("grid", [PERIODIC, UNBOUNDED], ids=["periodic", "unbounded"])
 def test_jvp_matches_finite_differences_and_vjp(grid, rng):
     """Forward mode against central differences (along strengths and displacement together), and
@@ -397,6 +422,7 @@ def second_order_case(rng):
     return loss, (q, disp), (dq, dd)
 
 
+@pytest.mark.x64
 def test_second_order_forward(rng):
     """jvp of jvp (the rules recurse to the next kernel derivative) against central differences of the jvp."""
     loss, x, v = second_order_case(rng)
@@ -409,6 +435,7 @@ def test_second_order_forward(rng):
 
 
 @pytest.mark.slow
+@pytest.mark.x64
 def test_second_order_reverse(rng):
     """Hessian-vector products: forward-over-reverse (jvp of grad) equals reverse-over-forward (grad of
     jvp), and both equal the second directional derivative (jvp of jvp)."""
@@ -422,6 +449,7 @@ def test_second_order_reverse(rng):
     assert abs(float(sum(jnp.vdot(a, b) for a, b in zip(fwd_rev, v))) - second) < 1e-9 * abs(second)
 
 
+@pytest.mark.x64  # the tangent conserves the total and moves the first moment exactly: checked to 1e-12
 @pytest.mark.parametrize("kernel", ["linear", "m4p"])
 def test_derivative_at_nodes(kernel, rng):
     """At zero displacement every particle sits on a kernel knot. With a C1 kernel the tangent along a
@@ -446,6 +474,7 @@ def test_derivative_at_nodes(kernel, rng):
         assert abs(float(jnp.sum(x[a] * t)) - float(jnp.sum(q * dd[a]))) < 1e-12 * scale, a
 
 
+@pytest.mark.x64  # with x64 on, float32 tangents and cotangents must not widen (in float32 mode nothing can)
 def test_reverse_mode_memory_and_dtypes(rng):
     """What jax.vjp keeps for the backward pass of a stencil remesh + interpolation (shapes only, no
     compilation): the weight stacks (W and W' per axis, ``width`` arrays each) and a few fields -- not

@@ -800,7 +800,7 @@ class NACA(Shape):
         for name, (ok, allowed) in ranges.items():
             v = _as_array(getattr(self, name), name)
             if _concrete(v):
-                arr = np.asarray(v, dtype=float)
+                arr = np.asarray(v)  # in the leaf's precision: in float32, 0.4 rounds up and must still pass "<= 0.4"
                 if not np.all(np.isfinite(arr)) or not np.all(ok(arr)):
                     raise ValueError(f"{name}={_fmt(getattr(self, name))}: must be finite and {allowed}")
             _set(self, name, v)

@@ -719,3 +719,12 @@ def test_polygon_inside_test_is_exact_at_vertices_in_float32():
     x = jnp.asarray([[-2.5, 0.0], [2.5, 0.0], [0.0, 0.0]], jnp.float32)
     phi = np.asarray(star(x))
     assert phi[0] < 0 and phi[1] < 0 and phi[2] > 0
+
+
+def test_naca_closed_thickness_bound_in_float32():
+    """float32 rounds 0.4 up (to 0.40000001): the documented bound thickness <= 0.4 is compared in the leaf's own
+    precision, so NACA(0.4) is accepted in float32 too (it was refused: the check compared in float64)."""
+    assert jnp.asarray(0.4).dtype == jnp.float32 and float(jnp.asarray(0.4)) > 0.4
+    assert float(NACA(0.4).thickness) == pytest.approx(0.4)
+    with pytest.raises(ValueError, match=r"thickness=0\.4001"):
+        NACA(0.4001)

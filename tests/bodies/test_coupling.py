@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jvortex as jv
-from jvortex.bodies import shapes
+from jvortex.bodies import motions, shapes
 from jvortex.bodies.motions import Body, Fixed, Free
 from jvortex.bodies.coupling import project, update_velocity
 
@@ -137,7 +137,7 @@ def _momentum_errors(dt, t_end=1.0, n=96):
     u = velocity(omega)
     bodies = []
     for X, R, rho in [((2.0, 3.0), 0.5, 2.0), ((4.2, 2.5), 0.4, 0.8)]:
-        r = jv.bodies.displacement(x, jnp.asarray(X), grid.length)
+        r = motions.displacement(x, jnp.asarray(X), grid.length)
         chi = jv.levelset.heaviside(R - jnp.linalg.norm(r, axis=-1) - eps, eps)
         V, W = project(u, chi, r, grid.cell_volume)
         bodies.append(Body(shapes.Circle(R), Free(jnp.asarray(X), velocity=V, angular_velocity=W, density=rho)))
@@ -150,7 +150,7 @@ def _momentum_errors(dt, t_end=1.0, n=96):
         fluid = u.sum(axis=(1, 2)) * grid.cell_volume
         one_fluid, rigid, scale = fluid.copy(), fluid.copy(), 0.0
         for i, b in enumerate(params.bodies):
-            phi = jv.bodies.level_set(jv.bodies.at(b, s.kinematics, i, s.t), x, s.t, grid.length)
+            phi = motions.level_set(motions.at(b, s.kinematics, i, s.t), x, s.t, grid.length)
             chi = np.asarray(jv.levelset.heaviside(phi, eps))
             area = chi.sum() * grid.cell_volume
             V = np.asarray(s.kinematics.velocity[i])

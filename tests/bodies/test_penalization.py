@@ -7,6 +7,8 @@ import pytest
 
 import jvortex as jv
 from jvortex import solver
+from jvortex.bodies import motions
+from jvortex.core import diagnostics
 from jvortex.bodies.shapes import Circle
 
 
@@ -86,7 +88,7 @@ def test_step_forces_match_vortical_impulse():
     h = traj.history
     t = np.asarray(h["t"])
     I = np.asarray(h["impulse"])
-    I0 = np.asarray(jv.diagnostics.impulse(grid, st.omega))
+    I0 = np.asarray(diagnostics.impulse(grid, st.omega))
     tm, f_imp = jv.impulse_force(np.concatenate([[0.0], t]), np.concatenate([I0[None], I]))
     f_pen = np.asarray(h["force"])[:, 0, 0]
     # the penalization force of step n (at t^n) drives the impulse change of that step
@@ -101,7 +103,7 @@ def test_outflow_damping_records_removed_impulse():
     p = jv.make_params(0.001, 0.01)
     st = jv.init_state(cfg, jnp.asarray(w))
     new = jax.jit(jv.make_step(cfg))(st, p)
-    I = lambda s: np.asarray(jv.diagnostics.impulse(grid, s.omega))  # noqa: E731
+    I = lambda s: np.asarray(diagnostics.impulse(grid, s.omega))  # noqa: E731
     assert float(jnp.sum(jnp.abs(new.omega))) < float(jnp.sum(jnp.abs(st.omega)))
     np.testing.assert_allclose(I(new) + np.asarray(new.impulse_sink), I(st), rtol=1e-6, atol=1e-9)
 
@@ -186,9 +188,9 @@ def test_interior_inertia_of_an_off_centre_rotating_body():
     shape = jv.shapes.Transformed(Circle(jnp.asarray(0.4)), jnp.array([0.6, 0.0]))
     body = jv.Body(shape, jv.Rotating(jnp.array([1.0, 1.5]), Om, 0.0))
     x = jnp.stack([jnp.asarray(m) for m in grid.mesh()], axis=-1)
-    u = jv.bodies.rigid_velocity(body, x, 0.0)
+    u = motions.rigid_velocity(body, x, 0.0)
     _, F, M = pen(u, (body,), jnp.asarray(0.0), jnp.asarray(1e8), jnp.asarray(0.01))
-    chi = jv.levelset.heaviside(jv.bodies.level_set(body, x, 0.0) - 1.5 * grid.h, 1.5 * grid.h)
+    chi = jv.levelset.heaviside(motions.level_set(body, x, 0.0) - 1.5 * grid.h, 1.5 * grid.h)
     m = np.array([float(jnp.sum(chi * (x[..., k] - [1.0, 1.5][k]))) for k in range(2)]) * grid.h**2
     assert np.linalg.norm(m) > 0.1
     np.testing.assert_allclose(np.asarray(F[0]), -Om**2 * m, rtol=1e-6, atol=1e-9)
@@ -206,7 +208,7 @@ def test_oscillating_body_force_matches_impulse_budget():
     h = traj.history
     t = np.asarray(h["t"])
     _, f_imp = jv.impulse_force(np.concatenate([[0.0], t]), np.concatenate([np.zeros((1, 2)), np.asarray(h["impulse"])]))
-    a = np.array([float(jv.bodies.acceleration(body, tn)[0][0]) for tn in t - 0.02])
+    a = np.array([float(motions.acceleration(body, tn)[0][0]) for tn in t - 0.02])
     area = np.pi * 0.5**2
     f_pen = np.asarray(h["force"])[:, 0, 0]
     np.testing.assert_allclose(f_pen[5:], f_imp[5:, 0] + area * a[5:], rtol=0.05, atol=0.02 * np.abs(f_pen).max())

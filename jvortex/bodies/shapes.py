@@ -698,7 +698,9 @@ class Polygon(Shape):
 
 # NACA 4-digit thickness coefficients, closed trailing edge (last -0.1036 instead of -0.1015).
 _NACA_COEFFS = (0.2969, -0.1260, -0.3516, 0.2843, -0.1036)
-_NACA_GAUSS = np.polynomial.legendre.leggauss(48)
+# as Python floats, not numpy arrays: JAX (0.10) caches the float32 constant it makes of a numpy array captured by a
+# traced function and reuses it after jax_enable_x64 is switched on, which breaks the float64 trace
+_NACA_GAUSS = tuple(tuple(float(v) for v in a) for a in np.polynomial.legendre.leggauss(48))
 
 
 def _naca_thickness(s, t):
@@ -849,7 +851,7 @@ class NACA(Shape):
 @jax.jit
 def _naca_area(t, m, p, c):
     """2 c^2 int_0^1 y_t sqrt(1 + y_c'^2) du, Gauss-Legendre in s = sqrt(u) on [0, sqrt(p)] and [sqrt(p), 1]."""
-    xi, wq = _NACA_GAUSS
+    xi, wq = (jnp.asarray(a) for a in _NACA_GAUSS)
     sp = jnp.sqrt(p)
     total = 0.0
     for lo, hi, fore in ((0.0, sp, True), (sp, 1.0, False)):

@@ -728,3 +728,21 @@ def test_naca_closed_thickness_bound_in_float32():
     assert float(NACA(0.4).thickness) == pytest.approx(0.4)
     with pytest.raises(ValueError, match=r"thickness=0\.4001"):
         NACA(0.4001)
+
+
+def test_naca_area_in_float32_then_float64():
+    """The area's quadrature nodes are Python floats: JAX (0.10) caches the float32 constant it makes of a numpy array
+    captured by a traced function and reuses it once jax_enable_x64 is on, which made the float64 area (and its
+    gradient) fail with "lax.mul requires arguments to have the same dtypes" after any float32 use."""
+    from jvortex.app.cases.base import x64
+
+    with x64(False):
+        s32 = NACA(0.12, 0.03, 0.45)
+        a32 = float(s32.area())
+        jax.grad(lambda s: s.area())(s32)
+    with x64(True):
+        s64 = NACA(*(jnp.asarray(v, jnp.float64) for v in (0.12, 0.03, 0.45)))
+        a64 = s64.area()
+        g = jax.grad(lambda s: s.area())(s64)
+        assert a64.dtype == jnp.float64 and g.camber_position.dtype == jnp.float64
+    assert float(a64) == pytest.approx(a32, rel=1e-6)

@@ -1,6 +1,8 @@
 """Tests of jvortex.bodies.collisions: the 1-D collision model of Coquerelle & Cottet (2008), eqs. 20-21.
 
-float64 is enabled for the whole session by ``tests/conftest.py``.
+The 1-D model's checks are below float32 round-off (E1 to 1e-14, energy to 1e-6 over a rebound, time
+reversibility to 1e-9, gradients against finite differences), so they run in float64 (``x64``), as does the
+check that float32 inputs stay float32 with x64 on; the level-set force on the grid runs in float32.
 """
 
 import math
@@ -11,6 +13,7 @@ import numpy as np
 import pytest
 import scipy.special
 
+from conftest import EPS32
 from jvortex.bodies import collisions as col
 
 # The collision of section 2.2.1: from x0 = 1 towards the wall at unit speed.
@@ -47,6 +50,7 @@ def _refined_minimum_jax(x):
 # ----------------------------------------------------------------------------
 
 
+@pytest.mark.x64
 def test_exp1_matches_scipy():
     z = np.concatenate([np.logspace(-250, -1, 40), np.linspace(0.05, 6.0, 120), np.logspace(0.8, 2.8, 30)])
     got = np.asarray(col.exp1(z))
@@ -68,6 +72,7 @@ def test_exp1_matches_scipy():
     np.testing.assert_allclose(d2, np.exp(-zs) * (1 / zs + 1 / zs**2), rtol=1e-13)
 
 
+@pytest.mark.x64
 def test_exp1_inverse_round_trip_and_derivative():
     y = np.logspace(-300, 2.5, 200)
     z = np.asarray(col.exp1_inverse(y))
@@ -87,6 +92,7 @@ def test_exp1_inverse_round_trip_and_derivative():
     assert col.exp1_inverse(np.float32(0.3)).dtype == jnp.float32
 
 
+@pytest.mark.x64
 def test_rebound_coefficient_helpers():
     ratios = np.array([0.25, 0.5, 0.75, 1.0, 2.0])
     c = col.coefficient_for_rebound(ratios)
@@ -111,6 +117,7 @@ def test_rebound_coefficient_helpers():
 # ----------------------------------------------------------------------------
 
 
+@pytest.mark.x64
 def test_simulate_conserves_energy_through_the_rebound():
     kappa = _kappa()
     dt = TAU / 100
@@ -135,6 +142,7 @@ def test_simulate_conserves_energy_through_the_rebound():
     assert abs(float(back.x[-1]) - X0) < 1e-9 and abs(float(back.v[-1]) + V0) < 1e-9
 
 
+@pytest.mark.x64
 @pytest.mark.parametrize("order", col.ORDERS)
 def test_energy_error_has_the_documented_order(order):
     kappa = _kappa()
@@ -154,6 +162,7 @@ def test_energy_error_has_the_documented_order(order):
 # ----------------------------------------------------------------------------
 
 
+@pytest.mark.x64
 def test_simulated_minimum_matches_turning_point():
     kappa = _kappa()
     dt = TAU / 100
@@ -173,6 +182,7 @@ def test_simulated_minimum_matches_turning_point():
 # ----------------------------------------------------------------------------
 
 
+@pytest.mark.x64
 def test_rebound_distance_scales_as_eps():
     coefficient = col.coefficient_for_rebound(REBOUND)
     kappa = float(col.stiffness(V0, coefficient))
@@ -194,6 +204,7 @@ def test_rebound_distance_scales_as_eps():
 # ----------------------------------------------------------------------------
 
 
+@pytest.mark.x64
 def test_turning_point_monotone_and_force_is_minus_potential_gradient():
     kappas = np.logspace(-3, 2, 30)
     x_star = np.asarray(col.turning_point(X0, V0, kappas, EPS))
@@ -221,6 +232,7 @@ def test_turning_point_monotone_and_force_is_minus_potential_gradient():
 # ----------------------------------------------------------------------------
 
 
+@pytest.mark.x64
 def test_simulation_gradients_match_finite_differences():
     kappa = _kappa()
     dt = TAU / 60
@@ -246,6 +258,7 @@ def test_simulation_gradients_match_finite_differences():
         np.testing.assert_allclose(jac[k][1], exact[k], rtol=1e-4)
 
 
+@pytest.mark.x64
 def test_turning_point_gradients_match_finite_differences():
     args = (0.2, -0.8, 0.9, EPS)  # x0 = 4 eps: the E1(x0/eps) term matters
     grads = jax.grad(col.turning_point, argnums=(0, 1, 2, 3))(*args)
@@ -259,6 +272,7 @@ def test_turning_point_gradients_match_finite_differences():
         np.testing.assert_allclose(grads[k], fd, rtol=1e-6)
 
 
+@pytest.mark.x64
 def test_float32_stays_float32():
     kappa = np.float32(_kappa())
     args = (np.float32(X0), np.float32(V0), kappa, np.float32(EPS))
@@ -270,6 +284,7 @@ def test_float32_stays_float32():
     assert np.max(np.abs(e / e[0] - 1)) < 1e-4
 
 
+@pytest.mark.x64
 def test_jit_and_vmap():
     kappa = _kappa()
     tp = jax.jit(jax.vmap(col.turning_point, in_axes=(None, 0, None, None)))(X0, jnp.array([-0.5, -1.0]), kappa, EPS)
@@ -348,7 +363,9 @@ def test_level_set_force_repels_equally_and_decays_with_the_gap():
     (acc_near, ang, kappa), eps = _two_discs(0.05)
     (acc_far, _, _), _ = _two_discs(0.3)
     assert float(acc_near[0, 0]) < 0 < float(acc_near[1, 0])  # pushed apart along the line of centres
-    np.testing.assert_allclose(acc_near[0], -acc_near[1], rtol=1e-6, atol=1e-9)  # equal and opposite
+    # equal and opposite; float32: each body's force is a sum over ~1e3 skin nodes of rounded terms, and the two sums
+    # round differently: 64 ulp of the force (measured: 13 ulp)
+    np.testing.assert_allclose(acc_near[0], -acc_near[1], rtol=0, atol=64 * EPS32 * abs(float(acc_near[0, 0])))
     assert abs(float(acc_near[0, 1])) < 1e-6 * abs(float(acc_near[0, 0]))
     assert abs(float(acc_far[0, 0])) < 1e-2 * abs(float(acc_near[0, 0]))  # short range
     np.testing.assert_allclose(ang, 0.0, atol=1e-6 * abs(float(acc_near[0, 0])))  # normal forces on discs: no torque

@@ -8,6 +8,7 @@ import pytest
 import jvortex as jv
 from jvortex.bodies import motions, shapes
 from jvortex.bodies.motions import Body, Fixed, Free
+from conftest import EPS32
 from jvortex.bodies.coupling import project, update_velocity
 
 
@@ -33,8 +34,9 @@ def test_project_recovers_a_rigid_motion():
     u = np.stack([0.3 - 0.7 * r[..., 1], -0.2 + 0.7 * r[..., 0]])
     chi = np.exp(-((r**2).sum(-1)) / 0.1)
     V, W = project(jnp.asarray(u), jnp.asarray(chi), jnp.asarray(r), grid.cell_volume)
-    np.testing.assert_allclose(V, [0.3, -0.2], atol=1e-12)
-    assert float(W) == pytest.approx(0.7, rel=1e-12)
+    # float32: moments of a 32^2 field (pairwise sums, ~log2(1024) ulp) and a 3 x 3 solve: 16 ulp of |u| <= ~1
+    np.testing.assert_allclose(V, [0.3, -0.2], atol=16 * EPS32)
+    assert float(W) == pytest.approx(0.7, rel=16 * EPS32)
 
 
 def test_update_velocity_reduces_to_projection_at_equal_density():
@@ -51,10 +53,13 @@ def test_neutral_disk_in_a_uniform_stream_moves_with_it():
     config = jv.Config(grid)
     params = jv.make_params(0.01, 0.02, (1.0, 0.5), bodies=[_free((2.0, 2.0))])
     states = _run(config, np.zeros(grid.shape), params, 20)
+    # float32: V is the projection of the uniform stream, to a few ulp; X ~ 2.4 gains dt V twenty times, each sum
+    # rounded at half an ulp of 2.4 (measured: V within 1 ulp)
     for s in states[1:]:
-        np.testing.assert_allclose(s.kinematics.velocity[0], [1.0, 0.5], atol=1e-9)
-    np.testing.assert_allclose(states[-1].kinematics.position[0], [2.0 + 0.4, 2.0 + 0.2], atol=1e-9)
-    assert float(jnp.max(jnp.abs(states[-1].omega))) < 1e-9  # nothing to correct: no vorticity is made
+        np.testing.assert_allclose(s.kinematics.velocity[0], [1.0, 0.5], atol=8 * EPS32)
+    np.testing.assert_allclose(states[-1].kinematics.position[0], [2.0 + 0.4, 2.0 + 0.2], atol=20 * 2.4 * EPS32)
+    # nothing to correct: no vorticity is made (float32: the slip left is an ulp of |U| = 1, its curl ~ ulp / h)
+    assert float(jnp.max(jnp.abs(states[-1].omega))) < 8 * EPS32 / grid.h
 
 
 def test_heavy_disk_catches_up_with_the_stream():
@@ -187,6 +192,7 @@ def test_momentum_is_conserved_in_a_periodic_box():
     assert rigid < 1e-2
 
 
+@pytest.mark.x64
 def test_gradient_of_settling_distance_wrt_density():
     grid = jv.Grid((48, 48), (-3, -3), (3, 3), "unbounded")
     config = jv.Config(grid)
@@ -285,6 +291,7 @@ def test_disc_rests_on_the_floor_of_a_container():
     assert y[-1] < 0.4 - 0.1  # after falling onto it
 
 
+@pytest.mark.x64
 def test_gradient_through_a_collision():
     """d(final position of disc 0)/d(its initial position) across a rebound, against central differences.
 

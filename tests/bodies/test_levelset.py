@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from conftest import EPS32
 from jvortex.bodies import levelset as ls
 from jvortex.core.grid import Grid
 
@@ -55,9 +56,17 @@ def test_heaviside_limits_and_smoothness():
     assert np.all(np.asarray(H)[np.asarray(phi) > eps] == 1)
     assert float(ls.heaviside(0.0, eps)) == pytest.approx(0.5)
     assert np.diff(np.asarray(H)).min() > -1e-15  # monotone (to round-off)
-    # C^1: H' = delta everywhere (continuous at +-eps, where both vanish)
+    # C^1: H' = delta everywhere (continuous at +-eps, where both vanish); float32: the derivative of a float32
+    # polynomial, a few ulp of 1/eps (measured: 1.8)
     dH = jax.vmap(jax.grad(lambda p: ls.heaviside(p, eps)))(phi)
-    np.testing.assert_allclose(dH, ls.delta(phi, eps), atol=1e-12)
+    np.testing.assert_allclose(dH, ls.delta(phi, eps), atol=16 * EPS32 / eps)
+    for edge in (-eps, eps):
+        assert float(ls.delta(edge, eps)) == 0.0
+
+
+@pytest.mark.x64  # probed 1e-9 from the edges: float32 rounds those points onto the edges
+def test_heaviside_edges():
+    eps = 0.3
     for edge in (-eps, eps):
         assert float(ls.delta(edge, eps)) == 0.0
         assert float(ls.heaviside(edge * (1 + 1e-9), eps)) in (0.0, 1.0)
@@ -67,14 +76,15 @@ def test_heaviside_limits_and_smoothness():
 def test_delta_integral_and_partition_of_unity():
     for eps in (0.1, 0.37, 2.0):
         x = np.linspace(-eps, eps, 200001)
-        assert np.trapezoid(np.asarray(ls.delta(jnp.asarray(x), eps)), x) == pytest.approx(1.0, abs=1e-9)
+        # float32: each value of delta rounded (the trapezoid sum is float64): an ulp of the integral
+        assert np.trapezoid(np.asarray(ls.delta(jnp.asarray(x), eps)), x) == pytest.approx(1.0, abs=EPS32)
     assert np.all(np.asarray(ls.delta(jnp.asarray([-1.0, -0.5, 0.5, 2.0]), 0.5)) == 0)
     # translates by a spacing Delta with eps / Delta in {1, 1.5, 2, 2.5}: sum = 1 / Delta, any offset
     for ratio in (1.0, 1.5, 2.0, 2.5):
         d, m = 0.1, np.arange(-40, 41)
         for off in np.linspace(0, 1, 7):
             s = float(jnp.sum(ls.delta(jnp.asarray((m + off) * d), ratio * d))) * d
-            assert s == pytest.approx(1.0, abs=1e-12)
+            assert s == pytest.approx(1.0, abs=8 * EPS32)  # float32: a sum of <= 6 rounded values
 
 
 # ------------------------------------------------------------------ gradient
@@ -87,15 +97,18 @@ def test_gradient_exact_for_quadratics_2d_3d(order):
     X, Y = g2.mesh()
     f = 1 + 2 * X - 3 * Y + X * X - 0.5 * X * Y + 2 * Y * Y
     gx, gy = grad_jit(jnp.asarray(f), h, order)
-    np.testing.assert_allclose(gx, 2 + 2 * X - 0.5 * Y, atol=1e-12)
-    np.testing.assert_allclose(gy, -3 - 0.5 * X + 4 * Y, atol=1e-12)
+    # float32: the stencil's |weights| (<= 18/12) times the rounding of f, over h (twice for the one-sided edges)
+    fd32 = 8 * EPS32 * np.max(np.abs(f)) / h
+    np.testing.assert_allclose(gx, 2 + 2 * X - 0.5 * Y, atol=fd32)
+    np.testing.assert_allclose(gy, -3 - 0.5 * X + 4 * Y, atol=fd32)
     g3 = Grid((6, 5, 5), 0.0, (0.6, 0.5, 0.5), "unbounded")
     X, Y, Z = g3.mesh()
     G = grad_jit(jnp.asarray(X * Y + Z * Z), h, order)
     assert G.shape == (3, 6, 5, 5)
-    np.testing.assert_allclose(G, np.stack([Y, X, 2 * Z]), atol=1e-12)
+    np.testing.assert_allclose(G, np.stack([Y, X, 2 * Z]), atol=8 * EPS32 * np.max(np.abs(X * Y + Z * Z)) / h)
 
 
+@pytest.mark.x64  # the error at n = 80 (~1e-8) is below float32's round-off of the differences (~eps / h = 5e-6)
 def test_gradient_fourth_order_inside():
     errs = []
     for n in (40, 80):
@@ -207,7 +220,7 @@ def test_gradient_safe_where_grad_phi_vanishes(label):
     vg = jax.jit(jax.value_and_grad(f))
     for c in (0.0, 0.05):
         v, g = vg(c)
-        assert abs(float(v)) < 1e-12  # one-sided edge differences of a constant: round-off
+        assert abs(float(v)) < 8 * EPS32  # one-sided edge differences of a constant: round-off (of a unit length)
         assert np.isfinite(float(g))
 
 

@@ -7,11 +7,8 @@ import pytest
 
 import jvortex as jv
 from jvortex.bodies import motions as B
+from conftest import EPS32
 from jvortex.bodies.shapes import Box, Circle, Ellipse
-
-
-def _t(x):
-    return jnp.asarray(x, jnp.float64)
 
 
 def test_fixed_and_constant_velocity():
@@ -42,9 +39,11 @@ def test_oscillating_exact_derivatives():
     b = jv.Body(Circle(0.5), jv.Oscillating(jnp.zeros(2), A, f, ph))
     for t in (0.0, 0.4, 1.3):
         w = 2 * np.pi * f
-        np.testing.assert_allclose(B.pose(b, t)[0], A * np.sin(w * t + ph), atol=1e-14)
-        np.testing.assert_allclose(B.velocity(b, t)[0], A * w * np.cos(w * t + ph), atol=1e-13)
-        np.testing.assert_allclose(B.acceleration(b, t)[0], -A * w**2 * np.sin(w * t + ph), atol=1e-12)
+        # float32: A sin(w t + phase) and its derivatives by jvp, a few ulp of A w^k (the phase ~2 rounded first)
+        a = float(np.max(np.abs(A)))
+        np.testing.assert_allclose(B.pose(b, t)[0], A * np.sin(w * t + ph), atol=8 * EPS32 * a)
+        np.testing.assert_allclose(B.velocity(b, t)[0], A * w * np.cos(w * t + ph), atol=8 * EPS32 * a * w)
+        np.testing.assert_allclose(B.acceleration(b, t)[0], -A * w**2 * np.sin(w * t + ph), atol=8 * EPS32 * a * w**2)
 
 
 def test_level_set_moves_exactly_with_rotation_and_translation():
@@ -56,14 +55,16 @@ def test_level_set_moves_exactly_with_rotation_and_translation():
     theta = 0.1 + 0.8 * t
     c, s = np.cos(theta), np.sin(theta)
     y = (np.asarray(x) - [0.5, -0.2]) @ np.array([[c, -s], [s, c]])  # rows R^T (x - X)
-    np.testing.assert_allclose(B.level_set(b, x, t), shape(jnp.asarray(y)), atol=1e-12)
+    # float32: R^T (x - X) and the ellipse's distance, a few ulp of |x| <= 3 each
+    tol = 16 * EPS32 * 3
+    np.testing.assert_allclose(B.level_set(b, x, t), shape(jnp.asarray(y)), atol=tol)
     # a point fixed in the body frame keeps its level-set value as the body turns
     p_body = jnp.array([0.3, 0.1])
     for t in (0.0, 0.9, 2.5):
         th = 0.1 + 0.8 * t
         R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
         xp = jnp.asarray(R @ np.asarray(p_body) + [0.5, -0.2])
-        assert float(B.level_set(b, xp[None], t)[0]) == pytest.approx(float(shape(p_body[None])[0]), abs=1e-12)
+        assert float(B.level_set(b, xp[None], t)[0]) == pytest.approx(float(shape(p_body[None])[0]), abs=tol)
 
 
 def test_rigid_velocity_of_rotation():
@@ -74,6 +75,7 @@ def test_rigid_velocity_of_rotation():
     np.testing.assert_allclose(u[:, 1], [-2.0, 0.0], atol=1e-14)
 
 
+@pytest.mark.x64
 def test_pose_is_differentiable_in_motion_parameters():
     def x_at(f):
         b = jv.Body(Circle(0.5), jv.Oscillating(jnp.zeros(2), jnp.array([0.3, 0.0]), f))

@@ -8,6 +8,7 @@ import pytest
 import jvortex as jv
 from jvortex import solver
 from jvortex.bodies import motions
+from conftest import EPS32
 from jvortex.core import diagnostics
 from jvortex.bodies.shapes import Circle
 
@@ -51,16 +52,21 @@ def test_penalized_velocity_is_rigid_where_mask_is_one():
     u = jnp.asarray(rng.normal(size=(2, 8, 8)))
     chi = jnp.asarray(rng.uniform(size=(8, 8))).at[:4].set(1.0)
     ubar = jnp.asarray(rng.normal(size=(2, 8, 8)))
+    # float32: u_lambda = (u + lam dt chi ubar) / (1 + lam dt chi) is rounded at an ulp of |ubar| (~3 here), so the
+    # slip u_lambda - ubar is resolved down to a few ulp of it: the slip 1 / (1 + lam dt) is checked for
+    # lam dt = 1e2 and 1e4; at 1e6 and 1e10 it is below round-off and only rigidity (and finiteness) is checked
+    atol = 8 * EPS32 * float(jnp.max(jnp.abs(ubar)) + jnp.max(jnp.abs(u)))
     for lam_dt in (1e2, 1e4, 1e6, 1e10):
         ul = penalized_velocity(u, [chi], [ubar], lam_dt)
         assert np.all(np.isfinite(np.asarray(ul)))
-        np.testing.assert_allclose(ul[:, :4] - ubar[:, :4], (u[:, :4] - ubar[:, :4]) / (1 + lam_dt), rtol=1e-9,
-                                   atol=1e-14)
+        np.testing.assert_allclose(ul[:, :4] - ubar[:, :4], (u[:, :4] - ubar[:, :4]) / (1 + lam_dt),
+                                   rtol=16 * EPS32, atol=atol)
         # between: a convex combination of u and ubar
         w = lam_dt * chi / (1 + lam_dt * chi)
-        np.testing.assert_allclose(ul, (1 - w) * u + w * ubar, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(ul, (1 - w) * u + w * ubar, rtol=16 * EPS32, atol=atol)
 
 
+@pytest.mark.x64
 def test_penalization_adds_no_circulation_and_its_impulse_is_the_force():
     """The curl of a compactly supported field has zero circulation, and its impulse
     change is -F dt exactly (2-D: I(curl v) = int v)."""
@@ -119,6 +125,7 @@ def _drag_after_steps(radius, lam, n=6):
     return jnp.mean(traj.history["force"][1:, 0, 0])
 
 
+@pytest.mark.x64
 def test_drag_gradient_wrt_radius_and_lambda_matches_finite_differences():
     r0, lam0 = jnp.asarray(0.5), jnp.asarray(40.0)  # lam dt = 0.8: the drag depends on lam
     g_r, g_l = jax.grad(_drag_after_steps, argnums=(0, 1))(r0, lam0)
@@ -156,6 +163,7 @@ def test_bad_bodies_are_refused():
         jv.make_step(cfg)(jv.init_state(cfg, jnp.zeros(grid.shape)), p)
 
 
+@pytest.mark.x64  # compares float32 with float64
 def test_mask_is_accurate_in_float32_tail():
     """lam*dt ~ 1e6 multiplies the mask's outer tail: float32 must keep it to relative precision."""
     r = np.linspace(-1.0, -0.9, 1001).astype(np.float32)  # compare at the same (float32) points
@@ -166,6 +174,7 @@ def test_mask_is_accurate_in_float32_tail():
     assert np.max(np.abs(h32[m] - h64[m]) / h64[m]) < 1e-5
 
 
+@pytest.mark.x64  # compares float32 with float64
 def test_moving_body_force_is_the_same_in_float32_and_float64():
     grid = _grid()
     pen = jv.make_penalization(grid, 1.5)

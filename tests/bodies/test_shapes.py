@@ -1,4 +1,8 @@
-"""Signed distance functions (jvortex.bodies.shapes): sign, distance, gradients, transforms, checks."""
+"""Signed distance functions (jvortex.bodies.shapes): sign, distance, gradients, transforms, checks.
+
+Values run in float32 (tolerance ``atol32``); derivatives against central differences (steps of 1e-6) run in
+float64 inside the helpers (``with x64(True)``), and so does the ellipse's distance to 1e-12.
+"""
 
 import dataclasses
 import math
@@ -10,6 +14,8 @@ import pytest
 from matplotlib.path import Path
 from scipy.optimize import brentq
 
+from conftest import EPS32
+from jvortex.app.cases.base import x64
 from jvortex.bodies.shapes import (
     NACA,
     Ball,
@@ -32,6 +38,16 @@ N_BOUNDARY = 20000
 call = jax.jit(lambda s, x: s(x))
 value_and_grad_x = jax.jit(jax.vmap(jax.value_and_grad(lambda s, p: s(p), argnums=1), in_axes=(None, 0)))
 batch_call = jax.jit(jax.vmap(lambda s, x: s(x), in_axes=(0, None)))
+
+
+def atol32(*arrays):
+    """float32 tolerance of a distance, coordinate or area of size up to ``max(1, |arrays|)``: 8 ulp of it (a few
+    roundings per value; measured: the ellipse's distance within ~1.3 ulp of max(1, |x|), test below)."""
+    return 8 * EPS32 * max([1.0] + [float(np.max(np.abs(np.asarray(a, float)))) for a in arrays])
+
+
+#: float32 relative tolerance of a closed-form area (a few products and sums): 8 ulp
+AREA32 = 8 * EPS32
 
 
 # ----------------------------------------------------------------------------
@@ -65,30 +81,45 @@ def check_against_brute(shape, x, boundary, inside, tol_extra=0.0, margin=0.02):
     np.testing.assert_array_equal(phi > 0, inside)
     h = spacing(boundary)
     slack = h * h / (2 * ref) + tol_extra
-    assert np.all(np.abs(phi) <= ref + 1e-12 + tol_extra), np.max(np.abs(phi) - ref)
+    # round-off of phi in its precision (float32 by default): a few ulp of max(1, |x|)
+    r = 8 * np.finfo(phi.dtype).eps * max(1.0, float(np.max(np.abs(x))))
+    assert np.all(np.abs(phi) <= ref + r + tol_extra), np.max(np.abs(phi) - ref)
+    slack = slack + r
     assert np.all(ref - np.abs(phi) <= slack), np.max(ref - np.abs(phi) - slack)
     return phi
 
 
 def check_x_gradients(shape, x, eikonal=True, fd=True, h=1e-6):
-    """|grad phi| = 1 (eikonal) and grad phi vs central differences, at points x off the medial axis."""
+    """|grad phi| = 1 (eikonal) in the current precision and in float64, and grad phi vs central differences
+    (in float64: steps of 1e-6), at points x off the medial axis."""
     x = np.asarray(x, dtype=float)
-    _, g = value_and_grad_x(shape, jnp.asarray(x))
-    g = np.asarray(g)
-    if eikonal:
-        np.testing.assert_allclose(np.linalg.norm(g, axis=-1), 1.0, atol=1e-9)
-    if fd:
-        for i in range(x.shape[-1]):
-            e = np.zeros(x.shape[-1])
-            e[i] = h
-            hi = np.asarray(value_and_grad_x(shape, jnp.asarray(x + e))[0])
-            lo = np.asarray(value_and_grad_x(shape, jnp.asarray(x - e))[0])
-            np.testing.assert_allclose(g[:, i], (hi - lo) / (2 * h), rtol=1e-6, atol=1e-7)
+    if eikonal:  # float32 by default: the gradient of a float32 distance, normalised to ~64 ulp
+        g = np.asarray(value_and_grad_x(shape, jnp.asarray(x))[1])
+        np.testing.assert_allclose(np.linalg.norm(g, axis=-1), 1.0, atol=max(1e-9, 64 * np.finfo(g.dtype).eps))
+    with x64(True):
+        x64_ = jnp.asarray(x, jnp.float64)
+        _, g = value_and_grad_x(shape, x64_)
+        g = np.asarray(g)
+        assert g.dtype == np.float64
+        if eikonal:
+            np.testing.assert_allclose(np.linalg.norm(g, axis=-1), 1.0, atol=1e-9)
+        if fd:
+            for i in range(x.shape[-1]):
+                e = np.zeros(x.shape[-1])
+                e[i] = h
+                hi = np.asarray(value_and_grad_x(shape, jnp.asarray(x + e, jnp.float64))[0])
+                lo = np.asarray(value_and_grad_x(shape, jnp.asarray(x - e, jnp.float64))[0])
+                np.testing.assert_allclose(g[:, i], (hi - lo) / (2 * h), rtol=1e-6, atol=1e-7)
 
 
 def fd_param_grads(make, params, x, h=1e-6):
-    """d/dparams sum(make(**params)(x)) by jax.grad and by central differences, per element."""
-    x = jnp.asarray(x)
+    """d/dparams sum(make(**params)(x)) by jax.grad and by central differences, per element (in float64)."""
+    with x64(True):
+        _fd_param_grads(make, params, x, h)
+
+
+def _fd_param_grads(make, params, x, h):
+    x = jnp.asarray(x, jnp.float64)
     params = {k: np.asarray(v, dtype=float) for k, v in params.items()}
 
     @jax.jit
@@ -161,11 +192,11 @@ def pts(rng):
 
 def test_circle_values_sign_and_brute_force(pts):
     c = Circle(1.3)
-    np.testing.assert_allclose(np.asarray(c(pts)), 1.3 - np.linalg.norm(pts, axis=-1), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(c(pts)), 1.3 - np.linalg.norm(pts, axis=-1), atol=atol32(pts))
     th = np.linspace(0, 2 * np.pi, N_BOUNDARY, endpoint=False)
     boundary = 1.3 * np.stack([np.cos(th), np.sin(th)], -1)
     check_against_brute(c, pts, boundary, np.linalg.norm(pts, axis=-1) < 1.3)
-    assert c.ndim == 2 and float(c(jnp.zeros(2))) == 1.3
+    assert c.ndim == 2 and float(c(jnp.zeros(2))) == float(jnp.asarray(1.3))  # the radius, in its precision
 
 
 def test_circle_gradients_finite_at_centre_and_exact(pts):
@@ -184,12 +215,12 @@ def test_ball_nd_and_volume():
     x = rng.uniform(-2, 2, (200, 3))
     b = Ball(1.5)
     assert b.ndim == 3
-    np.testing.assert_allclose(np.asarray(b(x)), 1.5 - np.linalg.norm(x, axis=-1), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(b(x)), 1.5 - np.linalg.norm(x, axis=-1), atol=atol32(x))
     assert np.all(np.isfinite(np.asarray(jax.grad(b)(jnp.zeros(3)))))
     assert float(jax.grad(lambda s: s(jnp.zeros(3)))(b).radius) == 1.0
-    np.testing.assert_allclose(float(b.area()), 4 / 3 * np.pi * 1.5**3, rtol=1e-14)
-    np.testing.assert_allclose(float(Ball(2.0, ndim=4).area()), np.pi**2 / 2 * 16, rtol=1e-14)
-    np.testing.assert_allclose(float(Ball(2.0, ndim=1).area()), 4.0, rtol=1e-14)
+    np.testing.assert_allclose(float(b.area()), 4 / 3 * np.pi * 1.5**3, rtol=AREA32)
+    np.testing.assert_allclose(float(Ball(2.0, ndim=4).area()), np.pi**2 / 2 * 16, rtol=AREA32)
+    np.testing.assert_allclose(float(Ball(2.0, ndim=1).area()), 4.0, rtol=AREA32)
     np.testing.assert_allclose(grid_area(b, [-1.5] * 3, [1.5] * 3, 40), float(b.area()), rtol=0.02)
     check_x_gradients(b, np.where(np.linalg.norm(x, axis=-1, keepdims=True) > 0.1, x, x + 0.5), fd=False)
 
@@ -198,7 +229,7 @@ def test_circle_vmap_jit_and_area():
     radii = jnp.array([0.5, 1.0, 2.0])
     x = jnp.array([[0.3, 0.4], [3.0, 0.0]])
     batched = batch_call(Circle(radii), x)
-    np.testing.assert_allclose(np.asarray(batched), [[0.0, -2.5], [0.5, -2.0], [1.5, -1.0]], atol=1e-15)
+    np.testing.assert_allclose(np.asarray(batched), [[0.0, -2.5], [0.5, -2.0], [1.5, -1.0]], atol=atol32(x))
     np.testing.assert_allclose(np.asarray(jax.vmap(lambda r: Circle(r)(x))(radii)), np.asarray(batched))
     np.testing.assert_allclose(np.asarray(call(Circle(1.0), x)), [0.5, -2.0])
     np.testing.assert_allclose(np.asarray(Circle(radii).area()), np.pi * np.asarray(radii) ** 2)
@@ -237,13 +268,35 @@ SPECIAL = np.array([
 ])
 
 
-@pytest.mark.parametrize("a,b", [(2.0, 1.0), (1.0, 2.0), (1.0, 1.0), (1.0, 0.05), (1.0, 1e-3), (3.0, 2.9)])
+ELLIPSES = [(2.0, 1.0), (1.0, 2.0), (1.0, 1.0), (1.0, 0.05), (1.0, 1e-3), (3.0, 2.9)]
+
+
+def _ellipse_points(a, b, rng):
+    return np.concatenate([SPECIAL * [a / 2, b], SPECIAL[:, ::-1] * [a, b / 2], rng.normal(0, 1.5, (60, 2)) * [a, b]])
+
+
+@pytest.mark.x64
+@pytest.mark.parametrize("a,b", ELLIPSES)
 def test_ellipse_true_distance_1e12(a, b, rng):
     e = Ellipse(a, b)
-    q = np.concatenate([SPECIAL * [a / 2, b], SPECIAL[:, ::-1] * [a, b / 2], rng.normal(0, 1.5, (60, 2)) * [a, b]])
+    q = _ellipse_points(a, b, rng)
     phi = np.asarray(e(jnp.asarray(q)))
     ref = ellipse_reference(q, a, b)
     np.testing.assert_allclose(phi, ref, rtol=0, atol=1e-12 * max(a, b, 1.0))
+    assert np.all(np.isfinite(np.asarray(value_and_grad_x(e, jnp.asarray(q))[1])))
+
+
+@pytest.mark.parametrize("a,b", ELLIPSES)
+def test_ellipse_true_distance_float32(a, b, rng):
+    """The same points in float32 (as the solver evaluates it): the exact distance of the float32 point to the
+    float32 ellipse within 4 ulp of max(1, |q|) (measured: 1.3 ulp), also at b = 1e-3 and near the medial axis."""
+    e = Ellipse(a, b)
+    q = _ellipse_points(a, b, rng).astype(np.float32)
+    phi = np.asarray(e(jnp.asarray(q)))
+    assert phi.dtype == np.float32
+    ref = ellipse_reference(q.astype(float), float(np.float32(a)), float(np.float32(b)))
+    scale = np.maximum(1.0, np.linalg.norm(q.astype(float), axis=-1))
+    assert np.max(np.abs(phi - ref) / scale) <= 4 * EPS32
     assert np.all(np.isfinite(np.asarray(value_and_grad_x(e, jnp.asarray(q))[1])))
 
 
@@ -266,6 +319,7 @@ def test_ellipse_gradients_vs_finite_differences(rng):
     fd_param_grads(lambda a, b: Ellipse(a, b), {"a": 0.8, "b": 1.7}, x)
 
 
+@pytest.mark.x64
 def test_ellipse_second_derivatives_vs_finite_differences(rng):
     """d(grad_x phi)/da and the Hessian in x (the implicit Newton term)."""
     x = jnp.asarray(rng.normal(0, 1.2, (8, 2)) * [2, 1])
@@ -284,11 +338,11 @@ def test_ellipse_vmap_jit_area():
     x = jnp.array([[0.2, 0.1], [4.0, -1.0]])
     batched = batch_call(Ellipse(a, b), x)
     loop = np.stack([np.asarray(Ellipse(float(ai), float(bi))(x)) for ai, bi in zip(a, b)])
-    np.testing.assert_allclose(np.asarray(batched), loop, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(batched), loop, atol=atol32(x))
     np.testing.assert_allclose(np.asarray(call(Ellipse(2.0, 1.0), x)),
-                               np.asarray(Ellipse(2.0, 1.0)(x)), atol=1e-15)
+                               np.asarray(Ellipse(2.0, 1.0)(x)), atol=atol32(x))
     e = Ellipse(2.0, 0.7)
-    np.testing.assert_allclose(float(e.area()), np.pi * 1.4, rtol=1e-15)
+    np.testing.assert_allclose(float(e.area()), np.pi * 1.4, rtol=AREA32)
     np.testing.assert_allclose(grid_area(e, [-2, -0.7], [2, 0.7], 400), np.pi * 1.4, rtol=3e-3)
 
 
@@ -312,7 +366,7 @@ def test_box_2d_brute_force_and_reference(r, pts):
     boundary = rounded_rect_boundary(1.5, 0.5, r)
     inside = box_reference(pts, [1.5, 0.5], r) > 0
     check_against_brute(b, pts, boundary, inside)
-    np.testing.assert_allclose(np.asarray(b(pts)), box_reference(pts, [1.5, 0.5], r), atol=1e-14)
+    np.testing.assert_allclose(np.asarray(b(pts)), box_reference(pts, [1.5, 0.5], r), atol=atol32(pts))
     check_x_gradients(b, pts)
 
 
@@ -321,25 +375,25 @@ def test_box_3d_values_gradients_volume(rng):
     b = Box(h, r)
     assert b.ndim == 3
     x = rng.uniform(-1.5, 1.5, (300, 3))
-    np.testing.assert_allclose(np.asarray(b(x)), box_reference(x, h, r), atol=1e-14)
+    np.testing.assert_allclose(np.asarray(b(x)), box_reference(x, h, r), atol=atol32(x))
     check_x_gradients(b, x, fd=False)
     fd_param_grads(lambda half_widths, radius: Box(half_widths, radius),
                    {"half_widths": h, "radius": r}, x[:30])
     L = 2 * (h - r)
     steiner = (np.prod(L) + r * 2 * (L[0] * L[1] + L[1] * L[2] + L[0] * L[2])
                + np.pi * r**2 * L.sum() + 4 / 3 * np.pi * r**3)
-    np.testing.assert_allclose(float(b.area()), steiner, rtol=1e-14)
-    np.testing.assert_allclose(float(Box(h).area()), 8 * np.prod(h), rtol=1e-14)
-    np.testing.assert_allclose(float(Box([1.0] * 3, 1.0).area()), 4 / 3 * np.pi, rtol=1e-14)
+    np.testing.assert_allclose(float(b.area()), steiner, rtol=AREA32)
+    np.testing.assert_allclose(float(Box(h).area()), 8 * np.prod(h), rtol=AREA32)
+    np.testing.assert_allclose(float(Box([1.0] * 3, 1.0).area()), 4 / 3 * np.pi, rtol=AREA32)
     np.testing.assert_allclose(grid_area(b, -h, h, 48), steiner, rtol=0.02)
 
 
 def test_box_2d_area_gradients_vmap():
     b = RoundedRectangle([1.0, 0.5], 0.2)
     L = np.array([1.6, 0.6])
-    np.testing.assert_allclose(float(b.area()), L.prod() + 0.4 * L.sum() + np.pi * 0.04, rtol=1e-14)
+    np.testing.assert_allclose(float(b.area()), L.prod() + 0.4 * L.sum() + np.pi * 0.04, rtol=AREA32)
     np.testing.assert_allclose(grid_area(b, [-1, -0.5], [1, 0.5], 400), float(b.area()), rtol=3e-3)
-    np.testing.assert_allclose(float(Box([1.0, 0.5], 0.5).area()), 1.0 + np.pi * 0.25, rtol=1e-14)  # stadium
+    np.testing.assert_allclose(float(Box([1.0, 0.5], 0.5).area()), 1.0 + np.pi * 0.25, rtol=AREA32)  # stadium
     x = np.array([[0.1, 0.2], [0.95, 0.45], [1.3, 0.9], [-0.2, -0.7], [0.0, 0.05]])
     fd_param_grads(lambda half_widths, radius: RoundedRectangle(half_widths, radius),
                    {"half_widths": [1.0, 0.5], "radius": 0.2}, x)
@@ -347,7 +401,7 @@ def test_box_2d_area_gradients_vmap():
     batched = batch_call(Box(hw, rad), jnp.asarray(x))
     for k in range(2):
         np.testing.assert_allclose(np.asarray(batched[k]), box_reference(x, np.asarray(hw[k]), float(rad[k])),
-                                   atol=1e-14)
+                                   atol=atol32(x))
     np.testing.assert_allclose(np.asarray(Box(hw, rad).area()),
                                [float(Box(np.asarray(hw[k]), float(rad[k])).area()) for k in range(2)])
     assert isinstance(b, Box) and b.ndim == 2
@@ -368,7 +422,7 @@ def test_polygon_nonconvex_brute_force(orientation, rng):
     inside = Path(v).contains_points(x)
     check_against_brute(p, x, polyline(v), inside)
     check_x_gradients(p, x, fd=orientation == 1)
-    np.testing.assert_allclose(float(p.area()), 3.0, rtol=1e-14)
+    np.testing.assert_allclose(float(p.area()), 3.0, rtol=AREA32)
     np.testing.assert_allclose(grid_area(p, [-0.8, -0.8], [1.2, 1.2], 200), 3.0, rtol=1e-12)
 
 
@@ -381,7 +435,7 @@ def test_polygon_random_star_and_gradients(rng):
     check_x_gradients(p, x)
     fd_param_grads(lambda vertices: Polygon(vertices), {"vertices": v}, x[:15])
     area = 0.5 * abs(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
-    np.testing.assert_allclose(float(p.area()), area, rtol=1e-14)
+    np.testing.assert_allclose(float(p.area()), area, rtol=AREA32)
     g = jax.jit(jax.grad(lambda q: q.area()))(p)  # d(area)/d(vertices) by the shoelace formula
     assert g.vertices.shape == v.shape
 
@@ -407,7 +461,7 @@ def test_polygon_vmap_jit_chunking_and_boundary(monkeypatch):
     chunked = loss()(sq, grid)
     assert "scan" in str(jax.make_jaxpr(lambda x: Polygon(sq)(x))(grid))  # the lax.map path
     for g_chunked, g_full in zip(jax.tree_util.tree_leaves(chunked), jax.tree_util.tree_leaves(full_grads)):
-        np.testing.assert_allclose(np.asarray(g_chunked), np.asarray(g_full), atol=1e-14)
+        np.testing.assert_allclose(np.asarray(g_chunked), np.asarray(g_full), atol=atol32(g_full))
     assert full.shape == (37, 5)
     # points on the boundary and at vertices: zero, with finite gradients
     on = jnp.array([[1.0, 0.0], [1.0, 1.0], [0.0, -1.0]])
@@ -451,9 +505,9 @@ def test_naca_brute_force(digits, rng):
     check_x_gradients(s, x, fd=False)
     if m == 0:  # symmetric
         xm = x * [1, -1]
-        np.testing.assert_allclose(np.asarray(s(x)), np.asarray(s(xm)), atol=1e-14)
+        np.testing.assert_allclose(np.asarray(s(x)), np.asarray(s(xm)), atol=atol32(x))
     # the leading edge is at the origin, the trailing edge at (c, 0), max thickness t at ~30% chord
-    np.testing.assert_allclose(np.asarray(s(jnp.array([[0.0, 0.0], [1.0, 0.0]]))), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(s(jnp.array([[0.0, 0.0], [1.0, 0.0]]))), 0.0, atol=atol32())
     up, lo = s.surfaces()
     assert abs(float(jnp.max(up[:, 1] - lo[:, 1])) - t) < 2e-3
 
@@ -465,12 +519,13 @@ def test_naca_digits_chord_and_area():
     assert NACA.from_digits("0012").n_samples == 400
     # symmetric: A = 2 * 5 t c^2 (0.2969 * 2/3 - 0.1260/2 - 0.3516/3 + 0.2843/4 - 0.1036/5)
     exact = 10 * 0.12 * (0.2969 * 2 / 3 - 0.1260 / 2 - 0.3516 / 3 + 0.2843 / 4 - 0.1036 / 5)
-    np.testing.assert_allclose(float(NACA(0.12).area()), exact, rtol=1e-14)
+    np.testing.assert_allclose(float(NACA(0.12).area()), exact, rtol=AREA32)
     for t, m, p in [(0.12, 0.02, 0.4), (0.3, 0.09, 0.9), (0.05, 0.06, 0.15)]:
         fine = naca_dense(t, m, p, n=100000)
         shoelace = 0.5 * abs(np.sum(fine[:, 0] * np.roll(fine[:, 1], -1) - np.roll(fine[:, 0], -1) * fine[:, 1]))
-        np.testing.assert_allclose(float(NACA(t, m, p).area()), shoelace, rtol=1e-8)
-    np.testing.assert_allclose(float(s.area()), 4 * float(NACA(0.12, 0.02, 0.4).area()), rtol=1e-14)
+        # float32: the closed form, a sum of a dozen products (the polyline's own error is ~1e-9)
+        np.testing.assert_allclose(float(NACA(t, m, p).area()), shoelace, rtol=4 * AREA32)
+    np.testing.assert_allclose(float(s.area()), 4 * float(NACA(0.12, 0.02, 0.4).area()), rtol=AREA32)
     np.testing.assert_allclose(grid_area(NACA(0.12, 0.02, 0.4, n_samples=100), [0, -0.1], [1, 0.15], 150),
                                float(NACA(0.12, 0.02, 0.4).area()), rtol=0.02)
 
@@ -481,18 +536,21 @@ def test_naca_gradients_vmap_jit(rng):
         return NACA(thickness, camber, camber_position, chord, n_samples=60)
 
     fd_param_grads(make, {"thickness": 0.12, "camber": 0.03, "camber_position": 0.45, "chord": 1.2}, x)
-    g = jax.jit(jax.grad(lambda s: s.area()))(NACA(0.12, 0.03, 0.45))
-    h = 1e-6
-    fd = (float(NACA(0.12, 0.03, 0.45 + h).area()) - float(NACA(0.12, 0.03, 0.45 - h).area())) / (2 * h)
-    np.testing.assert_allclose(float(g.camber_position), fd, rtol=1e-6)
+    with x64(True):  # a central difference with a step of 1e-6
+        as64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731
+        g = jax.jit(jax.grad(lambda s: s.area()))(NACA(as64(0.12), as64(0.03), as64(0.45)))
+        h = 1e-6
+        fd = (float(NACA(as64(0.12), as64(0.03), as64(0.45 + h)).area())
+              - float(NACA(as64(0.12), as64(0.03), as64(0.45 - h)).area())) / (2 * h)
+        np.testing.assert_allclose(float(g.camber_position), fd, rtol=1e-6)
     ts = jnp.array([0.08, 0.12, 0.2])
     xj = jnp.asarray(x)
     # vmap maps every leaf: batch all of them (or vmap the constructor)
     batched = batch_call(NACA(ts, jnp.full(3, 0.02), jnp.full(3, 0.4), jnp.ones(3)), xj)
     for k, t in enumerate(ts):  # jitted one at a time
         np.testing.assert_allclose(np.asarray(batched[k]), np.asarray(call(NACA(float(t), 0.02, 0.4), xj)),
-                                   atol=1e-14)
-    np.testing.assert_allclose(np.asarray(NACA(0.2, 0.02, 0.4)(xj)), np.asarray(batched[2]), atol=1e-14)  # eager
+                                   atol=atol32(x))
+    np.testing.assert_allclose(np.asarray(NACA(0.2, 0.02, 0.4)(xj)), np.asarray(batched[2]), atol=atol32(x))  # eager
     leaves, treedef = jax.tree_util.tree_flatten(NACA(0.12, n_samples=50))
     assert len(leaves) == 4 and jax.tree_util.tree_unflatten(treedef, leaves).n_samples == 50
 
@@ -532,7 +590,7 @@ def test_fourier_star_area_gradients_vmap():
     s = FourierStar(**STAR)
     a, b = np.array(STAR["a"]), np.array(STAR["b"])
     exact = np.pi * (1 + 0.5 * np.sum(a**2 + b**2))
-    np.testing.assert_allclose(float(s.area()), exact, rtol=1e-15)
+    np.testing.assert_allclose(float(s.area()), exact, rtol=AREA32)
     fine = star_dense(**STAR, n=200000)
     shoelace = 0.5 * abs(np.sum(fine[:, 0] * np.roll(fine[:, 1], -1) - np.roll(fine[:, 0], -1) * fine[:, 1]))
     np.testing.assert_allclose(exact, shoelace, rtol=1e-9)
@@ -545,9 +603,10 @@ def test_fourier_star_area_gradients_vmap():
     xj = jnp.asarray(x)
     batched = batch_call(FourierStar(r0s, np.tile(a, (3, 1)), np.tile(b, (3, 1))), xj)
     for k, r in enumerate(r0s):
-        np.testing.assert_allclose(np.asarray(batched[k]), np.asarray(FourierStar(float(r), a, b)(xj)), atol=1e-14)
+        np.testing.assert_allclose(np.asarray(batched[k]), np.asarray(FourierStar(float(r), a, b)(xj)),
+                                   atol=atol32(x))
     np.testing.assert_allclose(np.asarray(FourierStar(1.0, [], [])(xj)),
-                               1 - np.linalg.norm(x, axis=-1), atol=(2 * np.pi / 512) ** 2 / 8 + 1e-12)
+                               1 - np.linalg.norm(x, axis=-1), atol=(2 * np.pi / 512) ** 2 / 8 + atol32(x))
 
 
 # ----------------------------------------------------------------------------
@@ -557,26 +616,26 @@ def test_fourier_star_area_gradients_vmap():
 
 def test_rotation_matrix():
     R = np.asarray(rotation(0.3))
-    np.testing.assert_allclose(R @ R.T, np.eye(2), atol=1e-15)
-    np.testing.assert_allclose(np.linalg.det(R), 1.0)
-    np.testing.assert_allclose(np.asarray(rotation(np.pi / 2)) @ [1.0, 0.0], [0.0, 1.0], atol=1e-15)
+    np.testing.assert_allclose(R @ R.T, np.eye(2), atol=atol32())
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, rtol=atol32())
+    np.testing.assert_allclose(np.asarray(rotation(np.pi / 2)) @ [1.0, 0.0], [0.0, 1.0], atol=atol32())
     assert rotation(jnp.zeros(4)).shape == (4, 2, 2)
 
 
 def test_transformed_offset_rotation_and_gradients(pts):
     off = np.array([0.4, -0.3])
     t = Transformed(Circle(1.0), off)
-    np.testing.assert_allclose(np.asarray(t(pts)), 1.0 - np.linalg.norm(pts - off, axis=-1), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(t(pts)), 1.0 - np.linalg.norm(pts - off, axis=-1), atol=atol32(pts))
     # rotating an ellipse by 90 degrees swaps its axes
     np.testing.assert_allclose(np.asarray(Transformed(Ellipse(2.0, 1.0), [0.0, 0.0], np.pi / 2)(pts)),
-                               np.asarray(Ellipse(1.0, 2.0)(pts)), atol=1e-12)
+                               np.asarray(Ellipse(1.0, 2.0)(pts)), atol=atol32(pts))
     # a rotated offset box equals its reference in the body frame
     ang = 0.7
     box = Transformed(Box([1.0, 0.3], 0.1), off, ang)
     R = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
     body = (pts - off) @ R
-    np.testing.assert_allclose(np.asarray(box(pts)), box_reference(body, [1.0, 0.3], 0.1), atol=1e-14)
-    np.testing.assert_allclose(np.asarray(box.to_body(pts)), body, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(box(pts)), box_reference(body, [1.0, 0.3], 0.1), atol=atol32(pts))
+    np.testing.assert_allclose(np.asarray(box.to_body(pts)), body, atol=atol32(pts))
     check_x_gradients(box, pts)
     assert float(box.area()) == float(Box([1.0, 0.3], 0.1).area()) and box.ndim == 2
     make = lambda offset, angle, a, b: Transformed(Ellipse(a, b), offset, angle)  # noqa: E731
@@ -586,9 +645,9 @@ def test_transformed_offset_rotation_and_gradients(pts):
     # angle=None means no rotation, in 2-D and in 3-D
     np.testing.assert_allclose(np.asarray(Transformed(Circle(1.0), off, None)(pts)), np.asarray(t(pts)))
     b3 = Transformed(Ball(1.0), [1.0, 2.0, 3.0], angle=None)
-    assert b3.ndim == 3 and abs(float(b3(jnp.array([1.0, 2.0, 3.5]))) - 0.5) < 1e-15
+    assert b3.ndim == 3 and abs(float(b3(jnp.array([1.0, 2.0, 3.5]))) - 0.5) < atol32([3.5])
     assert Transformed(Ball(1.0), [0.0, 0.0, 0.0]).angle is None  # the default 0.0 means no rotation
-    np.testing.assert_allclose(np.asarray(call(box, pts)), np.asarray(box(pts)))
+    np.testing.assert_allclose(np.asarray(call(box, pts)), np.asarray(box(pts)), atol=atol32(pts))  # jit vs eager
     offs = jnp.array([[0.0, 0.0], [1.0, 0.0]])
     batched = jax.vmap(lambda o: Transformed(Circle(1.0), o, 0.0)(jnp.zeros(2)))(offs)
     np.testing.assert_allclose(np.asarray(batched), [1.0, 0.0])
@@ -617,7 +676,7 @@ def test_csg_sign_logic_and_values(pts):
     inside = (np.linalg.norm(pts - [1, 0], axis=-1) < 0.5) | (np.linalg.norm(pts + [1, 0], axis=-1) < 0.5)
     check_against_brute(two, pts, boundary, inside)
     nested = Difference(Union(a, b), Transformed(Ellipse(0.3, 0.2), [0.0, 0.0]))
-    np.testing.assert_allclose(np.asarray(call(nested, pts)), np.asarray(nested(pts)))
+    np.testing.assert_allclose(np.asarray(call(nested, pts)), np.asarray(nested(pts)), atol=atol32(pts))  # jit, eager
     g = jax.jit(jax.grad(lambda s: jnp.sum(s(jnp.asarray(pts)))))(nested)
     assert isinstance(g, Difference) and np.isfinite(float(g.a.a.radius))
 
@@ -734,8 +793,6 @@ def test_naca_area_in_float32_then_float64():
     """The area's quadrature nodes are Python floats: JAX (0.10) caches the float32 constant it makes of a numpy array
     captured by a traced function and reuses it once jax_enable_x64 is on, which made the float64 area (and its
     gradient) fail with "lax.mul requires arguments to have the same dtypes" after any float32 use."""
-    from jvortex.app.cases.base import x64
-
     with x64(False):
         s32 = NACA(0.12, 0.03, 0.45)
         a32 = float(s32.area())
@@ -745,4 +802,4 @@ def test_naca_area_in_float32_then_float64():
         a64 = s64.area()
         g = jax.grad(lambda s: s.area())(s64)
         assert a64.dtype == jnp.float64 and g.camber_position.dtype == jnp.float64
-    assert float(a64) == pytest.approx(a32, rel=1e-6)
+    assert float(a64) == pytest.approx(a32, rel=AREA32)

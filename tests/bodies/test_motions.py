@@ -39,11 +39,12 @@ def test_oscillating_exact_derivatives():
     b = jv.Body(Circle(0.5), jv.Oscillating(jnp.zeros(2), A, f, ph))
     for t in (0.0, 0.4, 1.3):
         w = 2 * np.pi * f
-        # float32: A sin(w t + phase) and its derivatives by jvp, a few ulp of A w^k (the phase ~2 rounded first)
-        a = float(np.max(np.abs(A)))
-        np.testing.assert_allclose(B.pose(b, t)[0], A * np.sin(w * t + ph), atol=8 * EPS32 * a)
-        np.testing.assert_allclose(B.velocity(b, t)[0], A * w * np.cos(w * t + ph), atol=8 * EPS32 * a * w)
-        np.testing.assert_allclose(B.acceleration(b, t)[0], -A * w**2 * np.sin(w * t + ph), atol=8 * EPS32 * a * w**2)
+        # float32: A sin(w t + phase) and its derivatives by jvp; the phase (up to 6 here) is rounded first, which
+        # moves them by an ulp of the phase times A w^k
+        tol = 4 * EPS32 * max(1.0, w * t + ph) * float(np.max(np.abs(A)))
+        np.testing.assert_allclose(B.pose(b, t)[0], A * np.sin(w * t + ph), atol=tol)
+        np.testing.assert_allclose(B.velocity(b, t)[0], A * w * np.cos(w * t + ph), atol=tol * w)
+        np.testing.assert_allclose(B.acceleration(b, t)[0], -A * w**2 * np.sin(w * t + ph), atol=tol * w**2)
 
 
 def test_level_set_moves_exactly_with_rotation_and_translation():

@@ -1,8 +1,9 @@
 """Checkpointed and truncated rollouts (``make_simulate(checkpoint=..., truncate=...)``).
 
 Checkpointing changes only what reverse mode stores: values and gradients must
-match the plain loop to round-off (float64, conftest). Truncation cuts the
-gradient at fixed steps and nothing else.
+match the plain loop to round-off (in float32, the default, they agree to the
+tolerances below: the recomputed steps round as the stored ones did).
+Truncation cuts the gradient at fixed steps and nothing else.
 """
 
 import dataclasses

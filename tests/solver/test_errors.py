@@ -87,7 +87,7 @@ def test_init_state_accepts_float32_and_lists():
     assert s.omega.dtype == jnp.float32 and s.t.dtype == jnp.float32
     assert int(s.step) == 0 and not bool(s.overflow)
     s = jv.init_state(jv.Config(G), [[0.5] * 16] * 16, t=2.0)
-    assert s.omega.dtype == jnp.float64 and float(s.t) == 2.0
+    assert s.omega.dtype == jnp.result_type(float) and float(s.t) == 2.0  # a list: the default float (float32)
 
 
 @pytest.mark.parametrize(

@@ -39,6 +39,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+# central differences with steps of 1e-6..1e-7 against a tolerance of 1e-4: float64 only (see above)
+pytestmark = pytest.mark.x64
+
 import jvortex as jv
 from conftest import smooth_periodic_field
 from jvortex.bodies.shapes import NACA, Circle, Ellipse, FourierStar, Transformed

@@ -12,13 +12,18 @@ import numpy as np
 import pytest
 
 import jvortex as jv
-from conftest import smooth_periodic_field
+from conftest import EPS32, smooth_periodic_field
 
 TWO_PI = 2 * math.pi
 G16 = jv.Grid((16, 16), 0.0, TWO_PI)
 G32 = jv.Grid((32, 32), 0.0, TWO_PI)
 # the cheapest configuration to compile, for the tests of jit and of the scan drivers
 CHEAP = dict(kernel="linear", scheme="euler", max_shift=1)
+# float32 tolerances: two runs of the same steps that sum in a different order (scatter/stencil, jit/eager, scan/loop)
+# drift apart by a few ulp per remesh (measured: <= 5 ulp of max |omega| over 2 steps): STEP32 ulp of the field's
+# largest value; a diagnostic (a sum over the grid, pairwise: ~log2(N) ulp) to SUM32
+STEP32 = 64 * EPS32
+SUM32 = 32 * EPS32
 
 
 def taylor_green(grid):
@@ -49,7 +54,7 @@ def test_taylor_green_decay(scheme, tol):
     w0 = taylor_green(G32)
     state = run(jstep(cfg), jv.init_state(cfg, jnp.asarray(w0)), jv.make_params(nu, dt), n)
     t = float(state.t)
-    assert t == pytest.approx(n * dt, rel=1e-14)
+    assert t == pytest.approx(n * dt, rel=n * EPS32)  # float32: t gains dt each step, an ulp each
     assert int(state.step) == n
     assert not bool(state.overflow)
     err = rel_l2(state.omega, w0 * np.exp(-2 * nu * t))
@@ -66,7 +71,7 @@ def test_taylor_green_scatter_equals_stencil():
     p = jv.make_params(0.02, 0.1)
     a = run(jstep(cfg_s), jv.init_state(cfg_s, w0), p, 2)
     b = run(jv.make_step(cfg_c), jv.init_state(cfg_c, w0), p, 2)  # eager: compiling scatter costs more
-    np.testing.assert_allclose(a.omega, b.omega, atol=1e-12)
+    np.testing.assert_allclose(a.omega, b.omega, atol=STEP32 * float(jnp.max(jnp.abs(w0))))
 
 
 def test_jit_equals_eager(rng):
@@ -74,7 +79,7 @@ def test_jit_equals_eager(rng):
     state = jv.init_state(cfg, jnp.asarray(smooth_periodic_field(G16, rng)))
     p = jv.make_params(0.02, 0.05, (0.3, -0.2))
     a, b = jv.make_step(cfg)(state, p), jstep(cfg)(state, p)
-    np.testing.assert_allclose(a.omega, b.omega, atol=1e-13)
+    np.testing.assert_allclose(a.omega, b.omega, atol=STEP32 * float(jnp.max(jnp.abs(state.omega))))
     assert float(a.t) == float(b.t) and int(a.step) == int(b.step) == 1
 
 
@@ -124,12 +129,14 @@ def check_gradients(cfg):
     assert float(g_nu) < 0  # viscosity dissipates enstrophy
 
 
+@pytest.mark.x64  # central differences with a step of 1e-6
 def test_gradients_match_finite_differences():
     # the linear kernel keeps the reverse-mode program small enough to compile quickly;
     # the default configuration is checked by the slow test below
     check_gradients(jv.Config(G16, kernel="linear", max_shift=1))
 
 
+@pytest.mark.x64  # central differences with a step of 1e-6
 @pytest.mark.slow
 @pytest.mark.parametrize("kw", [{}, dict(kernel="lambda42", scheme="rk4"), dict(remesh="scatter")], ids=str)
 def test_gradients_match_finite_differences_default_configs(kw):
@@ -153,7 +160,7 @@ def test_3d_abc_flow():
     assert err < 1.5e-2, err
     assert rel_l2(state.omega, w0) > 5 * err
     sums = np.asarray(jnp.sum(state.omega, axis=(1, 2, 3)))
-    assert np.max(np.abs(sums)) < 1e-12 * np.sum(np.abs(w0)), sums
+    assert np.max(np.abs(sums)) < SUM32 * np.sum(np.abs(w0)), sums  # float32: a sum of 4096 rounded values
 
 
 def gaussian(grid, gamma=1.3, s=0.3, center=(0.0, 0.0)):
@@ -161,6 +168,7 @@ def gaussian(grid, gamma=1.3, s=0.3, center=(0.0, 0.0)):
     return gamma / (np.pi * s**2) * np.exp(-((x - center[0]) ** 2 + (y - center[1]) ** 2) / s**2)
 
 
+@pytest.mark.x64  # circulation to 1e-12 (the float32 drift is test_validation's conservation_in_float32)
 def test_unbounded_conserves_circulation():
     g = jv.Grid((32, 32), -2.0, 2.0, "unbounded")
     cfg = jv.Config(g)
@@ -200,22 +208,23 @@ def test_simulate_saves_and_diagnostics(rng):
     final, traj = jv.simulate(cfg, state, p, 6, save_every=2)
     assert isinstance(traj, jv.Trajectory)
     assert traj.t.shape == (3,)
-    np.testing.assert_allclose(traj.t, [0.1, 0.2, 0.3], rtol=1e-14)
+    np.testing.assert_allclose(traj.t, [0.1, 0.2, 0.3], rtol=6 * EPS32)  # float32: t gains dt each step
     assert traj.omega.shape == (3,) + G16.shape
     assert set(traj.diagnostics) == set(jv.DIAGNOSTICS)
     for key in jv.DIAGNOSTICS:
         assert traj.diagnostics[key].shape[0] == 3, key
     stepped = run(jstep(cfg), state, p, 6)
-    np.testing.assert_allclose(final.omega, stepped.omega, atol=1e-12)
-    np.testing.assert_allclose(traj.omega[-1], stepped.omega, atol=1e-12)
+    np.testing.assert_allclose(final.omega, stepped.omega, atol=STEP32 * float(jnp.max(jnp.abs(w0))))
+    np.testing.assert_allclose(traj.omega[-1], stepped.omega, atol=STEP32 * float(jnp.max(jnp.abs(w0))))
     assert int(final.step) == 6
     diag = jv.make_diagnostics(G16)(stepped.omega, p.dt)
     for key in jv.DIAGNOSTICS:
-        np.testing.assert_allclose(traj.diagnostics[key][-1], diag[key], rtol=1e-10, atol=1e-12, err_msg=key)
+        np.testing.assert_allclose(traj.diagnostics[key][-1], diag[key], rtol=STEP32, atol=STEP32, err_msg=key)
     # enstrophy only decays (periodic, viscous, remeshing dissipates)
     assert np.all(np.diff(np.asarray(traj.diagnostics["enstrophy"])) < 0)
 
 
+@pytest.mark.x64  # a central difference with a step of 1e-6
 def test_simulate_without_fields_and_checkpointed(rng):
     cfg = jv.Config(G16, **CHEAP)
     state = jv.init_state(cfg, jnp.asarray(smooth_periodic_field(G16, rng)))
@@ -248,22 +257,23 @@ def test_diagnostics_taylor_green():
     g = G16
     d = jv.make_diagnostics(g)(jnp.asarray(taylor_green(g)), 0.1)
     assert set(d) == set(jv.DIAGNOSTICS)
-    assert abs(float(d["circulation"])) < 1e-12
-    np.testing.assert_allclose(d["impulse"], [0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(float(d["energy"]), math.pi**2, rtol=1e-12)  # 1/2 int sin^2x cos^2y + cos^2x sin^2y
-    np.testing.assert_allclose(float(d["enstrophy"]), 4 * math.pi**2, rtol=1e-12)  # int 4 sin^2x sin^2y
-    np.testing.assert_allclose(float(d["max_vorticity"]), 2.0, rtol=1e-12)
-    np.testing.assert_allclose(float(d["lagrangian_cfl"]), 0.1, rtol=1e-12)  # max |d_j u_i| = 1
+    # float32: the zero sums are round-off of the sum of |omega| (int |omega| = 32, |x| < 2 pi for the impulse)
+    assert abs(float(d["circulation"])) < SUM32 * 32
+    np.testing.assert_allclose(d["impulse"], [0.0, 0.0], atol=SUM32 * 32 * TWO_PI)
+    np.testing.assert_allclose(float(d["energy"]), math.pi**2, rtol=SUM32)  # 1/2 int sin^2x cos^2y + cos^2x sin^2y
+    np.testing.assert_allclose(float(d["enstrophy"]), 4 * math.pi**2, rtol=SUM32)  # int 4 sin^2x sin^2y
+    np.testing.assert_allclose(float(d["max_vorticity"]), 2.0, rtol=SUM32)
+    np.testing.assert_allclose(float(d["lagrangian_cfl"]), 0.1, rtol=SUM32)  # max |d_j u_i| = 1
 
 
 def test_diagnostics_gaussian_vortex():
     g = jv.Grid((64, 64), -2.0, 2.0, "unbounded")
     gamma, x0, y0 = 1.3, 0.3, -0.2
     d = jv.make_diagnostics(g)(jnp.asarray(gaussian(g, gamma, 0.3, (x0, y0))), 0.1)
-    np.testing.assert_allclose(float(d["circulation"]), gamma, rtol=1e-12)
-    np.testing.assert_allclose(d["impulse"], [gamma * y0, -gamma * x0], rtol=1e-12)
-    np.testing.assert_allclose(float(d["enstrophy"]), gamma**2 / (2 * math.pi * 0.3**2), rtol=1e-12)
-    np.testing.assert_allclose(float(d["max_vorticity"]), np.max(gaussian(g, gamma, 0.3, (x0, y0))), rtol=1e-14)
+    np.testing.assert_allclose(float(d["circulation"]), gamma, rtol=SUM32)
+    np.testing.assert_allclose(d["impulse"], [gamma * y0, -gamma * x0], rtol=SUM32)
+    np.testing.assert_allclose(float(d["enstrophy"]), gamma**2 / (2 * math.pi * 0.3**2), rtol=SUM32)
+    np.testing.assert_allclose(float(d["max_vorticity"]), np.max(gaussian(g, gamma, 0.3, (x0, y0))), rtol=EPS32)
 
 
 def test_diagnostics_3d_abc():
@@ -273,10 +283,11 @@ def test_diagnostics_3d_abc():
     w = np.stack([A * np.sin(z) + C * np.cos(y), B * np.sin(x) + A * np.cos(z), C * np.sin(y) + B * np.cos(x)])
     d = jv.make_diagnostics(g)(jnp.asarray(w), 0.1)
     vol = TWO_PI**3
-    np.testing.assert_allclose(d["circulation"], np.zeros(3), atol=1e-12)
-    np.testing.assert_allclose(float(d["enstrophy"]), (A**2 + B**2 + C**2) * vol, rtol=1e-12)
-    np.testing.assert_allclose(float(d["energy"]), 0.5 * (A**2 + B**2 + C**2) * vol, rtol=1e-12)  # u = omega
-    np.testing.assert_allclose(float(d["max_vorticity"]), np.max(np.sqrt(np.sum(w**2, axis=0))), rtol=1e-14)
+    # float32: the zero sums are round-off of int |omega_i| (< 2.4 x 248 here)
+    np.testing.assert_allclose(d["circulation"], np.zeros(3), atol=SUM32 * np.sum(np.abs(w)) * g.cell_volume)
+    np.testing.assert_allclose(float(d["enstrophy"]), (A**2 + B**2 + C**2) * vol, rtol=SUM32)
+    np.testing.assert_allclose(float(d["energy"]), 0.5 * (A**2 + B**2 + C**2) * vol, rtol=SUM32)  # u = omega
+    np.testing.assert_allclose(float(d["max_vorticity"]), np.max(np.sqrt(np.sum(w**2, axis=0))), rtol=4 * EPS32)
     np.testing.assert_allclose(d["impulse"].shape, (3,))
 
 
@@ -287,22 +298,24 @@ def test_dt_limits_periodic():
     lim = jv.dt_limits(cfg, w, 0.1, cfl=0.4)
     x, y = G16.mesh()
     grads = np.stack([np.cos(x) * np.cos(y), -np.sin(x) * np.sin(y), np.sin(x) * np.sin(y), -np.cos(x) * np.cos(y)])
-    np.testing.assert_allclose(lim["lagrangian"], 0.4 / np.max(np.abs(grads)), rtol=1e-12)
+    # float32: the velocity and its gradient by FFTs, to a few ulp of their maxima
+    np.testing.assert_allclose(lim["lagrangian"], 0.4 / np.max(np.abs(grads)), rtol=SUM32)
     assert lim["diffusion"] == math.inf
     u = np.stack([np.sin(x) * np.cos(y), -np.cos(x) * np.sin(y)])
-    np.testing.assert_allclose(lim["stencil"], 0.9 * 1.5 * G16.h / np.max(np.abs(u)), rtol=1e-12)
+    np.testing.assert_allclose(lim["stencil"], 0.9 * 1.5 * G16.h / np.max(np.abs(u)), rtol=SUM32)
     assert jv.stable_dt(cfg, w, 0.1, cfl=0.4) == min(lim.values())
     # a free stream does not change the Lagrangian limit nor the stencil limit (the mean is removed)
     lim_u = jv.dt_limits(cfg, w, 0.1, u_inf=(3.0, -1.0), cfl=0.4)
     np.testing.assert_allclose(lim_u["lagrangian"], lim["lagrangian"], rtol=1e-12)
-    np.testing.assert_allclose(lim_u["stencil"], lim["stencil"], rtol=1e-12)
+    # float32: u + U_inf (|U_inf| = 3) is rounded at an ulp of 4 before the mean is removed
+    np.testing.assert_allclose(lim_u["stencil"], lim["stencil"], rtol=SUM32 * 4)
 
 
 def test_stable_dt_scatter_is_lagrangian():
     cfg = jv.Config(G16, remesh="scatter")
     w = 3 * taylor_green(G16)
     assert set(jv.dt_limits(cfg, w, 0.1)) == {"lagrangian", "diffusion"}
-    np.testing.assert_allclose(jv.stable_dt(cfg, w, 0.1, cfl=0.5), 0.5 / 3.0, rtol=1e-12)
+    np.testing.assert_allclose(jv.stable_dt(cfg, w, 0.1, cfl=0.5), 0.5 / 3.0, rtol=SUM32)  # float32: FFT gradient
 
 
 def test_dt_limits_unbounded_has_diffusion():
@@ -331,6 +344,7 @@ def test_stable_dt_keeps_stencil_within_reach(rng):
     assert bool(bad.overflow)
 
 
+@pytest.mark.x64  # compares float32 with float64 results
 def test_float32_in_float32_out(rng):
     cfg = jv.Config(G16)
     w = smooth_periodic_field(G16, rng)

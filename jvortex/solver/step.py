@@ -1043,4 +1043,4 @@ def _block_sizes(n, save_every, segments, truncate) -> list[int]:
     return sorted({1} | set(segments) | _fixed_sizes(n, save_every, truncate))
 
 
-__all__ += ["Checkpointing", "checkpoint_plan", "STEP_RESIDUALS"]
+__all__ += ["Checkpointing", "checkpoint_plan", "STEP_RESIDUALS", "DEFAULT_LAMBDA", "MIN_POINTS_ACROSS"]  # used as jvortex.solver.X

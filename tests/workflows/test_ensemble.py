@@ -22,7 +22,7 @@ from jvortex.workflows import ensemble as ens
 from jvortex.bodies.motions import Free
 from jvortex.bodies.shapes import Circle, Ellipse, FourierStar
 
-from conftest import ROOT  # noqa: E402
+from conftest import EPS32, ROOT  # noqa: E402
 G16 = jv.Grid((16, 16), 0.0, 2 * math.pi)
 CFG = jv.Config(G16, kernel="linear", scheme="euler", max_shift=1)
 CENTRE = jnp.array([math.pi, math.pi])
@@ -73,9 +73,10 @@ def test_stack_and_unstack_roundtrip():
     assert ens.n_members(p) == 3
     back = ens.unstack(p, 1)
     assert isinstance(back.bodies[0].shape, Circle)
-    assert float(back.bodies[0].shape.radius) == 1.8 and float(back.nu) == 0.02
-    assert [float(q.nu) for q in ens.unstack(p)] == [0.01, 0.02, 0.05]
-    assert float(ens.unstack(p, -1).nu) == 0.05
+    f = lambda v: float(jnp.asarray(v))  # noqa: E731  (v in the default precision: unstacking returns it exactly)
+    assert float(back.bodies[0].shape.radius) == f(1.8) and float(back.nu) == f(0.02)
+    assert [float(q.nu) for q in ens.unstack(p)] == [f(0.01), f(0.02), f(0.05)]
+    assert float(ens.unstack(p, -1).nu) == f(0.05)
     # densities of free bodies stack like any other leaf
     free = [jv.make_params(0.01, 0.1, bodies=(jv.Body(Circle(jnp.asarray(0.5)), Free(jnp.zeros(2), density=rho)),))
             for rho in (1.2, 1.5)]
@@ -172,7 +173,8 @@ def test_gradient_of_ensemble_is_stack_of_member_gradients():
     g = jax.jit(jax.grad(lambda P: jnp.sum(objective(run(state, P)[0]))))(ens.stack_params(plist))
     g1 = jax.jit(jax.grad(lambda p: objective(run1(state, p)[0])))
     expected = ens.stack_params([g1(p) for p in plist])
-    assert_trees_close(g, expected, rtol=1e-9)
+    # float32: the batched reverse pass sums in another order than the single one (measured: 1 ulp)
+    assert_trees_close(g, expected, rtol=16 * EPS32)
     gr = np.asarray(g.bodies[0].shape.radius)
     assert np.all(np.isfinite(gr)) and np.all(gr != 0) and abs(gr[0] - gr[1]) > 1e-6 * np.abs(gr).max()
 

@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -26,14 +27,26 @@ def inverse():
     return _load("inverse_oscillation")
 
 
+def _model(inverse):
+    problem = inverse.make_problem(max_shift=1)
+    return problem, inverse.make_forces_and_jacobian(problem)
+
+
 @pytest.fixture(scope="module")
 def model(inverse):
-    """The default problem (48 x 48, 40 steps: one period of the true frequency), compiled once.
+    """The default problem (48 x 48, 40 steps: one period of the true frequency), compiled once, in float32.
 
     ``max_shift=1`` suffices for the fit (checked: no stencil overflow) and costs 20 % less than the default 2.
     """
-    problem = inverse.make_problem(max_shift=1)
-    return problem, inverse.make_forces_and_jacobian(problem)
+    return _model(inverse)
+
+
+@pytest.fixture(scope="module")
+def model64(inverse):
+    """The same in float64 (for the x64 test that uses it: the precision is set before its fixtures)."""
+    problem, fj = _model(inverse)
+    assert jax.config.jax_enable_x64
+    return problem, fj
 
 
 # recovery tolerance on f and A (relative); without noise L-BFGS reaches ~1e-7
@@ -41,7 +54,8 @@ TOLERANCE = 1e-3
 
 
 def test_recovers_frequency_and_amplitude(inverse, model, tmp_path):
-    """From a guess 30 % off in f and 25 % in A, L-BFGS on the force misfit recovers both (float64)."""
+    """From a guess 30 % off in f and 25 % in A, L-BFGS on the force misfit recovers both (float32, the example's
+    default; the README's figures, 3e-9 and 7e-10, are float64)."""
     problem, fj = model
     truth, guess = (0.5, 0.2), (0.65, 0.15)
     res = inverse.recover(problem, truth, guess, method="lbfgs", max_iter=20, fj=fj)
@@ -55,7 +69,8 @@ def test_recovers_frequency_and_amplitude(inverse, model, tmp_path):
     assert os.path.getsize(path) > 1000
 
 
-def test_forward_mode_gradient_matches_finite_differences(inverse, model):
+@pytest.mark.x64
+def test_forward_mode_gradient_matches_finite_differences(inverse, model64):
     """dJ/dz from the batched jvp against central differences of J (the fit's only derivative).
 
     The step is tiny on purpose: the mask's far tail, multiplied by lambda dt ~ 1e6, makes the force very curved
@@ -64,7 +79,7 @@ def test_forward_mode_gradient_matches_finite_differences(inverse, model):
     """
     import jax.numpy as jnp
 
-    problem, fj = model
+    problem, fj = model64
     F_obs = fj(jnp.log(jnp.asarray([0.5, 0.2])))[0]
     z = jnp.log(jnp.asarray([0.6, 0.17]))
     F, dF, _ = fj(z)

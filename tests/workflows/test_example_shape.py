@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from conftest import execute_notebook
+from conftest import EPS32, execute_notebook
 from jvortex.workflows import optimize as opt
 from jvortex.bodies.shapes import FourierStar
 
@@ -33,13 +33,16 @@ def test_fixed_area_and_positive_radius_for_random_coefficients(symmetric, rng):
             z = jnp.asarray(rng.normal(scale=scale, size=param.n_params))
             shape = param.shape(z)  # a concrete FourierStar: its own check (r > 0 at the samples) runs too
             a, b = param.coefficients(z)
-            assert float(jnp.sum(jnp.hypot(a, b))) < 0.9
+            # float32: tanh saturates to 1 for |z| > ~9, so at the larger scales the bound itself is reached, to an
+            # ulp (sum |c_k| = 0.90000004); it stays below 1, so r > 0 still holds (checked below)
+            assert float(jnp.sum(jnp.hypot(a, b))) < 0.9 * (1 + 4 * EPS32)
             assert abs(float(shape.area()) - math.pi * 0.25) < 1e-6
             # the area of the curve itself, by the polar formula on a fine grid (spectrally accurate)
             r, th = _radius(shape)
             assert abs(0.5 * np.mean(r**2) * 2 * np.pi - math.pi * 0.25) < 1e-6
-            assert r.min() > (1 - 0.9) * float(shape.r0) * (1 - 1e-9)
-            assert r.min() >= float(param.radius_bound(z)) * float(shape.r0) * (1 - 1e-9)
+            # float32: the bounds are attained (a symmetric star's minimum) and computed from rounded coefficients
+            assert r.min() > (1 - 0.9) * float(shape.r0) * (1 - 8 * EPS32)
+            assert r.min() >= float(param.radius_bound(z)) * float(shape.r0) * (1 - 8 * EPS32)
             if not symmetric:
                 assert np.any(np.asarray(b) != 0)
 
@@ -48,7 +51,8 @@ def test_area_is_invariant_to_first_order_and_map_is_smooth_at_the_circle():
     param = opt.FixedAreaStar(0.5, 4, symmetric=False)
     g = jax.jit(jax.grad(lambda z: param.shape(z).area()))
     for z in (param.zeros(), jnp.linspace(-1.0, 1.0, 8)):
-        assert float(jnp.max(jnp.abs(g(z)))) < 1e-12
+        # float32: the derivative's terms (~ the area, pi/4) cancel to round-off (measured: 5e-10)
+        assert float(jnp.max(jnp.abs(g(z)))) < 8 * EPS32 * math.pi / 4
     # near z = 0 the coefficients are rho * z and the Jacobian is finite
     J = jax.jit(jax.jacfwd(lambda z: jnp.concatenate(param.coefficients(z))))(param.zeros())
     assert np.all(np.isfinite(np.asarray(J)))

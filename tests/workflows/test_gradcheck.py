@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from jvortex.app.cases.base import x64
 from jvortex.workflows import gradcheck as gc
 from jvortex.workflows.gradcheck import directional_check
 
@@ -27,6 +28,7 @@ def analytic_x():
     return {"a": jnp.asarray(rng.normal(size=5)), "bn": (jnp.asarray(rng.normal(size=2)), 3)}
 
 
+@pytest.mark.x64
 def test_exact_gradient_passes():
     res = directional_check(analytic, analytic_x(), KEY, 8, epsilons=(1e-1, 1e-3, 1e-5), jit=False)
     assert res.fd.shape == res.rel_error.shape == (3, 8) and res.ad.shape == (8,)
@@ -63,6 +65,7 @@ def _wrong_grad(factor=None, flip=None):
     return f
 
 
+@pytest.mark.x64
 def test_wrong_gradient_is_detected():
     x = jnp.linspace(0.5, 1.5, 6)
     good = directional_check(_wrong_grad(factor=1.0), x, KEY, 10, epsilons=(1e-3, 1e-5), jit=False)
@@ -77,6 +80,7 @@ def test_wrong_gradient_is_detected():
     assert not flipped.passed()
 
 
+@pytest.mark.x64
 def test_random_directions_are_mosaics():
     """A single array gets Mosaic's directions: normal(split(key, n)[k]) in float32, unit norm."""
     x = jnp.zeros((4, 3), jnp.float64)
@@ -92,6 +96,7 @@ def test_random_directions_are_mosaics():
     assert int(leaves[2]) == 0
 
 
+@pytest.mark.x64
 def test_given_directions_and_absolute_scale():
     """Explicit directions are normalised; scale=1 makes epsilons absolute steps."""
     f = lambda x: jnp.sum(x**2)  # noqa: E731
@@ -140,6 +145,7 @@ def test_errors(kwargs, match):
         directional_check(**args)
 
 
+@pytest.mark.x64
 def test_multimode_field_is_mosaics():
     """Divergence-free, max speed 0.3, and RMS 0.0713: eps = 5 is Mosaic's abs_eps 0.36."""
     v = np.asarray(gc.mosaic_multimode(16, dtype=jnp.float64))[:, :, 0, :]
@@ -178,8 +184,10 @@ def _wide_dtypes(jaxpr):
 
 @pytest.fixture(scope="module")
 def mosaic32():
-    """Mosaic's check (N 16, nu 1e-3, dt 0.05, 20 steps, 20 directions, its eps sweep) in float32 (~15 s of CPU)."""
-    return gc.mosaic_check(jnp.float32)
+    """Mosaic's check (N 16, nu 1e-3, dt 0.05, 20 steps, 20 directions, its eps sweep) in float32 (~15 s of CPU),
+    with x64 off as Mosaic ran it (whatever the precision of the first test that asks for it)."""
+    with x64(False):
+        return gc.mosaic_check(jnp.float32)
 
 
 @pytest.fixture(scope="module")
@@ -188,9 +196,11 @@ def mosaic64():
 
     Also run by ``python -m jvortex.workflows.gradcheck --dtype float64``.
     """
-    return gc.mosaic_check(jnp.float64)
+    with x64(True):
+        return gc.mosaic_check(jnp.float64)
 
 
+@pytest.mark.x64  # with x64 on, the float32 problem must not widen (with x64 off nothing can)
 def test_mosaic_problem_stays_float32():
     J, v0 = gc.mosaic_problem(jnp.float32)
     assert v0.dtype == jnp.float32
@@ -205,17 +215,22 @@ def test_mosaic_check_float32(mosaic32):
     central difference's truncation error is 6.9e-5 (the float64 run shows it:
     the map is nonlinear at that step), and at eps = 0.1 the float32 round-off
     of the forward run (2.7e-6 relative in the final field) makes 3.7e-4. The
-    asserted bound is Mosaic's pass mark plus a regression bound at 2x the
-    measured figure; the float32 gradient itself is checked against float64 below.
+    asserted bounds are Mosaic's pass mark and the README's figures (best-eps
+    median 6.2e-5 at eps = 1, 1 - cosine 2.3e-9, 3.7e-4 at eps = 0.1, no eps
+    reaching 1e-5); the float32 gradient itself is checked against float64 below.
     """
     res = mosaic32
     assert res.dtype == "float32" and res.fd.shape == (6, 20)
     assert res.passed()  # Mosaic's marks: cosine >= 0.99, median <= 1e-3
-    assert res.best_cosine >= 0.999999
-    assert res.best_median_rel_error <= 1.5e-4, res.table()
+    assert 1 - res.best_cosine <= 1e-8, res.table()  # README: 2.3e-9
+    assert res.best_median_rel_error <= 1e-4, res.table()  # README: 6.2e-5
     assert res.best_epsilon == 1.0
+    eps = list(gc.MOSAIC_EPSILONS)
+    assert 1.5e-4 <= res.median_rel_error[eps.index(0.1)] <= 7.5e-4, res.table()  # README: round-off 3.7e-4 at 0.1
+    assert np.min(res.median_rel_error) > 1e-5, res.table()  # README: no eps of the sweep reaches 1e-5 in float32
 
 
+@pytest.mark.x64
 @pytest.mark.slow
 def test_mosaic_check_float64(mosaic64):
     """float64: the goal (median <= 1e-5, cosine >= 0.999999) is met; measured 1.5e-10 at eps = 1e-3."""
@@ -227,10 +242,11 @@ def test_mosaic_check_float64(mosaic64):
     assert res.median_rel_error[1] > 50 * res.median_rel_error[2] > 50**2 * res.median_rel_error[3]
 
 
+@pytest.mark.x64
 @pytest.mark.slow
 def test_mosaic_float32_gradient_matches_float64(mosaic32, mosaic64):
     """The same point and directions: the float32 reverse-mode derivatives agree with float64 to ~4e-6."""
     a32, a64 = mosaic32.ad, mosaic64.ad
     rel = np.abs(a32 - a64) / np.abs(a64)
-    assert np.median(rel) < 2e-5 and rel.max() < 1e-4, rel
+    assert np.median(rel) < 1e-5 and rel.max() < 1e-4, rel  # README: a median 3.7e-6
     assert mosaic32.value == pytest.approx(mosaic64.value, rel=2e-5)

@@ -55,6 +55,7 @@ def test_filtered_vorticity_is_curl_of_jax_cfd_velocity():
     np.testing.assert_allclose(w, ref, atol=1e-5 * np.max(np.abs(ref)))
 
 
+@pytest.mark.x64  # asks for float64
 def test_filtered_vorticity_mean_dtype_and_seed():
     g = jv.Grid((32, 32), 0.0, 2 * math.pi)
     w = interop.filtered_vorticity(g, seed=0, dtype=jnp.float64)

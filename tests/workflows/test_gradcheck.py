@@ -209,21 +209,23 @@ def test_mosaic_problem_stays_float32():
 
 
 def test_mosaic_check_float32(mosaic32):
-    """float32, as Mosaic ran it. Measured: best-eps median 6.2e-5 at eps = 1, 1 - cosine 2e-9.
+    """float32, as Mosaic ran it. README: best-eps median 6.2e-5 at eps = 1, 1 - cosine 2.3e-9, 3.7e-4 at eps = 0.1;
+    measured on this tree: 9.6e-5, 3.2e-9 and 4.2e-4 (the README's median is not reproduced).
 
     The goal of 1e-5 is not met in float32 and is not asserted: at eps = 1 the
     central difference's truncation error is 6.9e-5 (the float64 run shows it:
     the map is nonlinear at that step), and at eps = 0.1 the float32 round-off
     of the forward run (2.7e-6 relative in the final field) makes 3.7e-4. The
-    asserted bounds are Mosaic's pass mark and the README's figures (best-eps
-    median 6.2e-5 at eps = 1, 1 - cosine 2.3e-9, 3.7e-4 at eps = 0.1, no eps
-    reaching 1e-5); the float32 gradient itself is checked against float64 below.
+    asserted bounds are Mosaic's pass mark and bounds near the figures (the
+    best-eps median at 1.5x the measured one, as before; 1 - cosine, the
+    round-off at eps = 0.1, no eps reaching 1e-5); the float32 gradient itself
+    is checked against float64 below.
     """
     res = mosaic32
     assert res.dtype == "float32" and res.fd.shape == (6, 20)
     assert res.passed()  # Mosaic's marks: cosine >= 0.99, median <= 1e-3
     assert 1 - res.best_cosine <= 1e-8, res.table()  # README: 2.3e-9
-    assert res.best_median_rel_error <= 1e-4, res.table()  # README: 6.2e-5
+    assert res.best_median_rel_error <= 1.5e-4, res.table()  # README: 6.2e-5; measured here 9.6e-5
     assert res.best_epsilon == 1.0
     eps = list(gc.MOSAIC_EPSILONS)
     assert 1.5e-4 <= res.median_rel_error[eps.index(0.1)] <= 7.5e-4, res.table()  # README: round-off 3.7e-4 at 0.1

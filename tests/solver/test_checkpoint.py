@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import EPS32
 
 import jvortex as jv
 from jvortex.bodies.shapes import Circle
@@ -141,12 +142,14 @@ def test_truncated_backpropagation(rng):
     assert np.all(np.asarray(gw1) == 0)  # the initial state is cut off from the end
     # the state at N - K (periodic, no bodies: omega, t and step), from the saves of a plain run
     _, traj = jv.simulate(CFG, state, _params(nu), N, K)
-    assert float(v1) == pytest.approx(float(jnp.sum(traj.omega[-1] ** 2)), rel=1e-13)  # values unchanged
+    # values unchanged; the two programs are compiled differently (the gradient's fusions), so in float32
+    # they round differently: a few ulps of the sum
+    assert float(v1) == pytest.approx(float(jnp.sum(traj.omega[-1] ** 2)), rel=8 * EPS32)
     mid = dataclasses.replace(state, omega=traj.omega[-2], t=traj.t[-2], step=jnp.asarray(N - K, jnp.int32))
     last = jv.make_simulate(CFG, K, K, save_fields=False)
     g_window = jax.jit(jax.grad(lambda nu: jnp.sum(last(mid, _params(nu))[0].omega ** 2)))(nu)
     assert float(g_window) != 0
-    np.testing.assert_allclose(float(gn1), float(g_window), rtol=1e-10)
+    np.testing.assert_allclose(float(gn1), float(g_window), rtol=100 * EPS32)
 
 
 @pytest.mark.slow

@@ -73,3 +73,43 @@ def execute_notebook(path, cwd):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []) if o.output_type == "error"]
     assert not errors
     return nb
+
+
+def check_notebook_statically(path):
+    """What a notebook needs from the package, checked without running it (seconds, not a minute).
+
+    Every code cell compiles (IPython magics and shell lines dropped), every import statement runs, and every
+    attribute it reads from an imported jvortex module (``jv.make_simulate``, ``ens.make_ensemble``) exists.
+    Running the notebooks top to bottom is ``pytest -m slow`` (tests/app/test_notebooks.py).
+    """
+    import ast
+    import importlib
+
+    nbformat = pytest.importorskip("nbformat")
+    nb = nbformat.read(path, as_version=4)
+    modules = {}
+    for cell in nb.cells:
+        if cell.cell_type != "code":
+            continue
+        src = "\n".join(line for line in cell.source.splitlines() if not line.lstrip().startswith(("%", "!")))
+        tree = ast.parse(src, filename=path)
+        compile(tree, path, "exec")
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                for a in node.names:
+                    mod = importlib.import_module(a.name)
+                    modules[a.asname or a.name.split(".")[0]] = mod if a.asname else importlib.import_module(
+                        a.name.split(".")[0])
+            elif isinstance(node, ast.ImportFrom):
+                mod = importlib.import_module(node.module)
+                for a in node.names:
+                    obj = getattr(mod, a.name, None)
+                    if obj is None:
+                        obj = importlib.import_module(f"{node.module}.{a.name}")
+                    modules[a.asname or a.name] = obj
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name):
+                owner = modules.get(node.value.id)
+                if owner is not None and getattr(owner, "__name__", "").startswith("jvortex"):
+                    assert hasattr(owner, node.attr), f"{os.path.basename(path)}: {node.value.id}.{node.attr} is gone"
+    assert any(n.startswith("jv") or getattr(m, "__name__", "").startswith("jvortex") for n, m in modules.items())

@@ -15,6 +15,7 @@ hand, the clock takes the current time as its new origin.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any
 
 import jax
@@ -135,9 +136,10 @@ def check_bodies(config: Config, bodies, t: float = 0.0, state_poses=None):
     eps = config.smoothing * grid.h
     support = (config.mask_shift - 1) * eps  # the mask is > 0 where phi > support
     k = EDGE_LAYERS
-    state_poses = poses(bodies, t, ndim=grid.ndim) if state_poses is None else state_poses
-    fields = _level_sets(config, bodies, state_poses, t, jnp.asarray(x).dtype)
-    phis = [np.asarray(p) for p in fields]
+    dtype = jnp.asarray(x).dtype
+    if state_poses is None:
+        state_poses = _poses(bodies, t, dtype, grid.ndim)
+    phis = [np.asarray(p) for p in _level_sets(config, tuple(bodies), state_poses, t, dtype)]
     for i, b in enumerate(bodies):
         phi = phis[i]
         axes = [a for a in range(grid.ndim) if not grid.periodic[a]]
@@ -171,9 +173,32 @@ def check_bodies(config: Config, bodies, t: float = 0.0, state_poses=None):
                              f"radius over h = {grid.h:.3g}); at least {MIN_POINTS_ACROSS} are needed to resolve it")
 
 
+# The array work of a starting state runs as one compiled program per configuration (and body
+# structure), not op by op: eagerly, each distinct operation is compiled on its own (a starting
+# state with one body took ~70 small compilations, 3-4 s on a 2-core machine).
+
+
+@functools.partial(jax.jit, static_argnums=(0, 4))
 def _level_sets(config, bodies, state_poses, t, dtype):
-    f = operators(config).body_fields(tuple(bodies), state_poses, t, dtype)
+    f = operators(config).body_fields(bodies, state_poses, t, dtype)
     return [] if f is None else list(f.phi)
+
+
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _poses(bodies, t, dtype, ndim):
+    return poses(bodies, t, dtype, ndim=ndim)
+
+
+@functools.partial(jax.jit, static_argnums=(0,))
+def _initial_state(config, omega, t, bodies):
+    n, nd = len(bodies), config.ndim
+    dt = omega.dtype
+    p = poses(bodies, t, dt, ndim=nd)
+    tt = jnp.asarray(t, dt)
+    return State(omega, tt, jnp.asarray(0, jnp.int32), jnp.zeros((n, nd), dt),
+                 jnp.zeros((n,) if nd == 2 else (n, 3), dt), jnp.zeros(nd if nd == 2 else 3, dt), p,
+                 jnp.zeros((n, n), dt), jnp.zeros(nd, dt), Clock(tt, jnp.asarray(0, jnp.int32), jnp.zeros((), dt)),
+                 errors.Failure.none(dt))
 
 
 def init_state(config: Config, omega, t: float = 0.0, bodies=()) -> State:
@@ -200,11 +225,4 @@ def init_state(config: Config, omega, t: float = 0.0, bodies=()) -> State:
     bodies = tuple(bodies)
     if all(_is_concrete(leaf) for leaf in jax.tree_util.tree_leaves(bodies)):
         check_bodies(config, bodies, t)
-    n, nd = len(bodies), config.ndim
-    dt = omega.dtype
-    p = poses(bodies, t, dt, ndim=nd)
-    tt = jnp.asarray(t, dt)
-    return State(omega, tt, jnp.asarray(0, jnp.int32), jnp.zeros((n, nd), dt),
-                 jnp.zeros((n,) if nd == 2 else (n, 3), dt), jnp.zeros(nd if nd == 2 else 3, dt), p,
-                 jnp.zeros((n, n), dt), jnp.zeros(nd, dt), Clock(tt, jnp.asarray(0, jnp.int32), jnp.zeros((), dt)),
-                 errors.Failure.none(dt))
+    return _initial_state(config, omega, jnp.asarray(t, omega.dtype), bodies)

@@ -1,13 +1,36 @@
-"""The cylinder, sedimentation and ensemble notebooks run top to bottom and print sane results."""
+"""The notebooks: every one imports and names only what the package has (default suite); the cylinder,
+sedimentation and ensemble notebooks run top to bottom and print sane results (``pytest -m slow``: about
+2.5 minutes on 2 cores; the quick-start notebook runs in the default suite, tests/app/test_examples.py)."""
 
+import glob
 import math
 import os
 import re
 
+import pytest
 from conftest import (
     ROOT,  # noqa: E402
+    check_notebook_statically,
     execute_notebook,
 )
+
+NOTEBOOKS = sorted(glob.glob(os.path.join(ROOT, "notebooks", "*.ipynb")))
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=os.path.basename)
+def test_notebook_imports_and_names_exist(path):
+    check_notebook_statically(path)
+
+
+def test_a_stale_name_is_caught(tmp_path):
+    """The static check fails on a notebook that reads a name the package does not have."""
+    nbformat = pytest.importorskip("nbformat")
+    nb = nbformat.v4.new_notebook()
+    nb.cells = [nbformat.v4.new_code_cell("%matplotlib inline\nimport jvortex as jv\njv.make_simulate\njv.simulate_old")]
+    path = tmp_path / "stale.ipynb"
+    nbformat.write(nb, str(path))
+    with pytest.raises(AssertionError, match="jv.simulate_old is gone"):
+        check_notebook_statically(str(path))
 
 
 def _run(name):
@@ -26,6 +49,7 @@ def _number(pattern, text):
     return value
 
 
+@pytest.mark.slow
 def test_cylinder_wake_notebook():
     text, n_figures = _run("cylinder_wake.ipynb")
     assert n_figures >= 2
@@ -40,6 +64,7 @@ def test_cylinder_wake_notebook():
     assert _number(r"C_L_amplitude +([-\d.eE+]+)", text) > 0.05
 
 
+@pytest.mark.slow
 def test_sedimentation_notebook():
     text, n_figures = _run("sedimentation.ipynb")
     assert n_figures >= 2
@@ -55,6 +80,7 @@ def test_sedimentation_notebook():
     assert 0.1 < t_kiss < t_tumble < 0.3  # d/h = 24: kiss 0.168 s, tumble 0.233 s
 
 
+@pytest.mark.slow
 def test_ensembles_notebook():
     text, n_figures = _run("ensembles.ipynb")
     assert n_figures >= 1

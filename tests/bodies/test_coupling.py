@@ -1,5 +1,7 @@
 """Two-way coupling of free bodies (jvortex.bodies.coupling and the free-body path of the step)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,9 +18,15 @@ def _free(position, radius=0.5, **kw):
     return Body(shapes.Circle(radius), Free(jnp.asarray(position, float), **kw))
 
 
+@functools.lru_cache(maxsize=None)
+def _step(config):
+    """One compiled step per configuration (tests of one configuration share its compilation)."""
+    return jax.jit(jv.make_step(config))
+
+
 def _run(config, omega, params, n):
     state = jv.init_state(config, omega, bodies=params.bodies)
-    step = jax.jit(jv.make_step(config))
+    step = _step(config)
     out = [state]
     for _ in range(n):
         state = step(state, params)
@@ -148,7 +156,7 @@ def _momentum_errors(dt, t_end=1.0, n=96):
         bodies.append(Body(shapes.Circle(R), Free(jnp.asarray(X), velocity=V, angular_velocity=W, density=rho)))
     params = jv.make_params(0.01, dt, bodies=bodies)
     state = jv.enforce_bodies(config, jv.init_state(config, omega, bodies=params.bodies), params)
-    step = jax.jit(jv.make_step(config))
+    step = _step(config)
 
     def momentum(s):
         u = np.asarray(velocity(s.omega)) + np.asarray(params.u_inf + s.drift)[:, None, None]
@@ -204,11 +212,12 @@ def test_gradient_of_settling_distance_wrt_density():
         state, _ = jv.make_simulate(config, n)(state, params)
         return -state.poses.position[0, 1]
 
-    f = jax.jit(distance)
+    # one compiled program gives the gradient and the values for the differences (compilation dominates)
+    f = jax.jit(jax.value_and_grad(distance))
     rho = 1.5
-    g = float(jax.grad(distance)(rho))
+    g = float(f(rho)[1])
     e = 1e-5
-    fd = (float(f(rho + e)) - float(f(rho - e))) / (2 * e)
+    fd = (float(f(rho + e)[0]) - float(f(rho - e)[0])) / (2 * e)
     assert g > 0
     assert g == pytest.approx(fd, rel=1e-5)
 
@@ -303,12 +312,12 @@ def test_gradient_through_a_collision():
         hist, _ = _head_on(x0, n_steps=40, n=64)
         return hist["position"][-1, 0, 0]
 
-    f = jax.jit(final_x)
+    f = jax.jit(jax.value_and_grad(final_x))  # one program for the gradient and the differences
     x0 = 3.3
-    assert float(f(x0)) < x0 + 0.15  # it came back: the collision is inside the window
-    g = float(jax.grad(final_x)(x0))
+    value, g = map(float, f(x0))
+    assert value < x0 + 0.15  # it came back: the collision is inside the window
     e = 1e-6
-    fd = (float(f(x0 + e)) - float(f(x0 - e))) / (2 * e)
+    fd = (float(f(x0 + e)[0]) - float(f(x0 - e)[0])) / (2 * e)
     assert np.isfinite(g)
     assert g == pytest.approx(fd, rel=1e-5)
 

@@ -142,8 +142,12 @@ def _drag_after_steps(radius, lam, n=6):
 @pytest.mark.x64
 def test_drag_gradient_wrt_radius_and_lambda_matches_finite_differences():
     r0, lam0 = jnp.asarray(0.5), jnp.asarray(40.0)  # lam dt = 0.8: the drag depends on lam
-    g_r, g_l = jax.grad(_drag_after_steps, argnums=(0, 1))(r0, lam0)
-    f = jax.jit(_drag_after_steps)
+    vg = jax.jit(jax.value_and_grad(_drag_after_steps, argnums=(0, 1)))  # one program for both (compilation dominates)
+    g_r, g_l = vg(r0, lam0)[1]
+
+    def f(r, lam):
+        return vg(r, lam)[0]
+
     er, el = 1e-5, 1e-3
     fd_r = (f(r0 + er, lam0) - f(r0 - er, lam0)) / (2 * er)
     fd_l = (f(r0, lam0 + el) - f(r0, lam0 - el)) / (2 * el)

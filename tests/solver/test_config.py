@@ -85,10 +85,15 @@ BUILDERS = {
     "penalization": lambda g: jv.make_penalization(g),
     "body_fields": lambda g: make_body_fields(g),
     "diagnostics": lambda g: jv.make_diagnostics(g),
-    "step": lambda g: jv.make_step(jv.Config(g)),
-    "simulate": lambda g: jv.make_simulate(jv.Config(g), 2),
+    "step": lambda g: jv.make_step(_cheap(g)),
+    "simulate": lambda g: jv.make_simulate(_cheap(g), 2),
     "operators": lambda g: C.make_operators(jv.Config(g)),
 }
+
+
+def _cheap(grid):
+    """The configuration cheapest to compile: what is tested is building under a trace, not the numerics."""
+    return jv.Config(grid, kernel="linear", scheme="euler", max_shift=1)
 
 
 @pytest.mark.parametrize("boundary", ["periodic", "unbounded"])
@@ -97,8 +102,7 @@ def test_builders_work_inside_jit_grad_and_vmap(name, boundary):
     """A user's jax.jit(lambda v: loss(v)) naturally builds the solver inside the trace."""
     grid = jv.Grid((16, 16), 0.0, 2 * math.pi, boundary)
     w = jnp.asarray(np.sin(grid.mesh()[0]) * np.cos(grid.mesh()[1]), jnp.float32)
-    cfg = jv.Config(grid)
-    state = jv.init_state(cfg, w)
+    cfg = _cheap(grid)
 
     def use(scale):
         built = BUILDERS[name](grid)
@@ -136,9 +140,8 @@ def test_builders_work_inside_jit_grad_and_vmap(name, boundary):
     v = jax.jit(use)(one)
     assert np.isfinite(float(v))
     assert np.isfinite(float(jax.jit(jax.grad(use))(one)))
-    vm = jax.vmap(use)(jnp.asarray([1.0, 2.0], jnp.float32))
+    vm = jax.jit(jax.vmap(use))(jnp.asarray([1.0, 2.0], jnp.float32))
     np.testing.assert_allclose(vm[0], v, rtol=1e-5)
-    del state
 
 
 def test_static_checks_hold_under_tracing():

@@ -16,7 +16,8 @@ from jvortex.workflows import ensemble as ens
 
 GRID = jv.Grid((32, 32), 0.0, 2 * math.pi, "periodic")
 X, Y = GRID.mesh()
-CFG = jv.Config(GRID)
+# every path compiles its own run: the single-stage (Euler) step keeps that cheap; the errors are the same
+CFG = jv.Config(GRID, scheme="euler")
 W0 = jnp.asarray(2 * np.sin(X) * np.sin(Y) + np.cos(2 * X + Y), jnp.float32)
 STATE = jv.init_state(CFG, W0)
 # max|u - mean u| ~ 1.5: a particle moves ~1.5 dt / h cells, so dt = 1.0 goes ~7.6 cells (max_shift is 2)
@@ -102,7 +103,7 @@ def test_a_traced_body_too_thin_for_the_grid_raises_at_run_time():
     same check runs with the simulation and raises."""
     h = 1 / 8
     grid = jv.Grid((48, 32), (-1.5, -2.0), (-1.5 + 48 * h, -2.0 + 32 * h), "unbounded")
-    cfg = jv.Config(grid)
+    cfg = jv.Config(grid, scheme="euler")
     thin = jv.Body(Circle(jnp.asarray(0.2)), jv.Fixed(jnp.zeros(2)))
     with pytest.raises(ValueError, match="grid points across"):
         jv.init_state(cfg, jnp.zeros(grid.shape), bodies=(thin,))
@@ -123,7 +124,7 @@ def test_a_traced_body_too_thin_for_the_grid_raises_at_run_time():
 def test_a_traced_body_reaching_the_edge_raises_at_run_time():
     h = 1 / 8
     grid = jv.Grid((48, 32), (-1.5, -2.0), (-1.5 + 48 * h, -2.0 + 32 * h), "unbounded")
-    cfg = jv.Config(grid)
+    cfg = jv.Config(grid, scheme="euler")
     state = jv.init_state(cfg, jnp.zeros(grid.shape, jnp.float32),
                           bodies=(jv.Body(Circle(jnp.asarray(0.5)), jv.Fixed(jnp.zeros(2))),))
 

@@ -60,12 +60,14 @@ def test_a_swapped_transport_stage_runs_another_remesher():
 
     w0 = jnp.asarray(np.sin(X) * np.sin(Y) + 0.3 * np.cos(2 * X + Y), jnp.float32)
     params = jv.make_params(0.01, 0.2, dtype=jnp.float32)
-    cfg = jv.Config(GRID, stages=jv.Stages(transport=scatter_transport))
-    ref = jv.Config(GRID, remesh="scatter")
+    cheap = dict(scheme="euler", max_shift=1)  # three programs to compile: the cheapest step
+    cfg = jv.Config(GRID, stages=jv.Stages(transport=scatter_transport), **cheap)
+    ref = jv.Config(GRID, remesh="scatter", **cheap)
     a, _ = jv.simulate(cfg, jv.init_state(cfg, w0), params, 10)
     b, _ = jv.simulate(ref, jv.init_state(ref, w0), params, 10)
     np.testing.assert_allclose(a.omega, b.omega, atol=1e-6)
-    stencil, _ = jv.simulate(jv.Config(GRID), jv.init_state(jv.Config(GRID), w0), params, 10)
+    plain = jv.Config(GRID, **cheap)
+    stencil, _ = jv.simulate(plain, jv.init_state(plain, w0), params, 10)
     assert float(jnp.max(jnp.abs(stencil.omega - b.omega))) > 0  # the swap did change the code path
 
 

@@ -152,6 +152,7 @@ def test_quick_script(tmp_path):
     assert math.isfinite(v["C_D_circle"]) and math.isfinite(v["C_D_optimised"])
 
 
+@pytest.mark.slow  # ~25 s; the default suite checks its imports and names (tests/app/test_notebooks.py)
 def test_notebook():
     nb = execute_notebook(os.path.join(ROOT, "notebooks", "shape_optimisation.ipynb"), ROOT)
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))

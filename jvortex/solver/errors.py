@@ -19,7 +19,9 @@ does not compose with a user's own ``jit``/``grad`` of ``make_simulate``'s closu
 does. Inside a user's own ``jit`` the error surfaces as a ``jax.errors.JaxRuntimeError`` whose
 message contains the :class:`SimulationError` text; the package's own entry points
 (``simulate``, ensembles, the runner) re-raise it as :class:`SimulationError`
-(:func:`reraise`).
+(:func:`reraise`). ``simulate`` called with concrete inputs, and the runner, check the returned
+record on the host instead (:func:`describe` gives the same message): their compiled programs then
+hold no host callback, which JAX's persistent compilation cache requires.
 
 Users who want the raw record ask for it: ``make_simulate(..., on_failure="flag")`` leaves
 ``State.failure`` for them to inspect (``State.failed``, ``State.overflow``).

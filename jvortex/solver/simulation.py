@@ -246,7 +246,19 @@ def simulate(config: Config, state: State, params: Params, n_steps: int, save_ev
     save_every = None if save_every is None else int(save_every)
     # resolved first: the cache key is the explicit (hashable) plan, and bad input gets make_simulate's errors
     plan = checkpoint_plan(n_steps, save_every, checkpoint, truncate)
+    traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((state, params)))
+    # concrete inputs: the run returns its failure record and the check runs here, on the host, so the compiled
+    # program holds no host callback (and JAX's persistent compilation cache can keep it); under a trace the
+    # check is compiled into the program (errors.raise_if_failed)
+    host_check = on_failure == "raise" and not traced
     fn = _jitted_simulate(config, n_steps, save_every, bool(save_fields), plan,
-                          None if truncate is None else int(truncate), on_failure)
+                          None if truncate is None else int(truncate), "flag" if host_check else on_failure)
     with errors.reraise():
-        return jax.block_until_ready(fn(state, params, constants(config, state.omega.dtype)))
+        final, traj = jax.block_until_ready(fn(state, params, constants(config, state.omega.dtype)))
+    if host_check and bool(final.failed):
+        n_unb = sum(not p for p in config.grid.periodic)
+        dn = float(params.nu * params.dt / config.grid.h**2) if n_unb else None
+        raise errors.SimulationError(errors.describe(
+            final.failure, max_shift=config.max_shift, unbounded_axes=n_unb, diffusion_number=dn, h=config.grid.h,
+            min_across=MIN_POINTS_ACROSS, edge_layers=EDGE_LAYERS))
+    return final, traj

@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 from conftest import (
     ROOT,  # noqa: E402
     execute_notebook,
@@ -17,5 +18,6 @@ def test_quickstart_script():
     assert "relative L2 error" in out.stdout
 
 
+@pytest.mark.slow  # ~35 s; by default its imports and names are checked (tests/app/test_notebooks.py)
 def test_quickstart_notebook():
     execute_notebook(os.path.join(ROOT, "notebooks", "quickstart.ipynb"), ROOT)

@@ -158,7 +158,8 @@ def broken_coupling(kind):
 # -- coupling: the quick settling disc and the drafting-kissing-tumbling pair ---------------------------
 # (that the quick validations pass as the solver is is tests/app/test_validation.py::test_quick_validation)
 
-@pytest.mark.parametrize("kind", ["half-force", "density+2%", pytest.param("gravity-x2", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("kind", ["half-force", pytest.param("density+2%", marks=pytest.mark.slow),
+                                  pytest.param("gravity-x2", marks=pytest.mark.slow)])
 def test_settling_disk_quick_fails_with_broken_coupling(kind, tmp_path):
     with broken_coupling(kind):
         v = get_case("settling-disk").validate(quick=True, outdir=str(tmp_path))

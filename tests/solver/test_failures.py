@@ -135,3 +135,16 @@ def test_a_traced_body_reaching_the_edge_raises_at_run_time():
 
     with pytest.raises(jv.SimulationError, match=r"bodies\[0\]: the body reaches the edge"), errors.reraise():
         jax.block_until_ready(jax.jit(run)(jnp.float32(-1.25)))  # a node: 8 points across, but 0.25 over the edge
+
+
+def test_simulate_checks_concrete_runs_on_the_host(monkeypatch):
+    """With concrete inputs simulate's program holds no host callback (so JAX's persistent cache can keep it):
+    the failure record is checked after the run, with the same message."""
+    def no_callback(*args, **kwargs):
+        raise AssertionError("raise_if_failed compiled into a concrete simulate")
+
+    monkeypatch.setattr(errors, "raise_if_failed", no_callback)
+    with pytest.raises(jv.SimulationError, match=OVERFLOW_MSG):
+        jv.simulate(CFG, STATE, params(OVERFLOW_DT), 3)  # 3 steps: a program no other test has cached
+    with pytest.raises(AssertionError, match="compiled into"):  # under a trace the check is compiled in
+        jax.jit(lambda s: jv.simulate(CFG, s, params(SAFE_DT), 3)[0].omega)(STATE)

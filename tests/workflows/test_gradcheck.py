@@ -209,8 +209,9 @@ def test_mosaic_problem_stays_float32():
 
 
 def test_mosaic_check_float32(mosaic32):
-    """float32, as Mosaic ran it. README: best-eps median 6.2e-5 at eps = 1, 1 - cosine 2.3e-9, 3.7e-4 at eps = 0.1;
-    measured on this tree: 9.6e-5, 3.2e-9 and 4.2e-4 (the README's median is not reproduced).
+    """float32, as Mosaic ran it. README: best-eps median 4.8e-5 at eps = 1, 1 - cosine 2.3e-9, 4.0e-4 at eps = 0.1
+    (the staged step); the median moves with the round-off of the objective, not with the gradient (6.2e-5 and
+    9.6e-5 on earlier trees), so it is bounded, not pinned.
 
     The goal of 1e-5 is not met in float32 and is not asserted: at eps = 1 the
     central difference's truncation error is 6.9e-5 (the float64 run shows it:

@@ -215,14 +215,19 @@ def make_simulate(config: Config, n_steps: int, save_every: int | None = None, *
         final = dataclasses.replace(c[0], omega=field(c))
         traj = Trajectory(saves["t"], saves["omega"], saves["diagnostics"], hist)
         if on_failure == "raise":
-            n_unb = sum(not p for p in grid.periodic)
-            dn = params.nu * params.dt / grid.h**2 if n_unb else None
-            final, traj = errors.raise_if_failed((final, traj), final.failure, max_shift=config.max_shift,
-                                                 unbounded_axes=n_unb, diffusion_number=dn, h=grid.h,
-                                                 min_across=MIN_POINTS_ACROSS, edge_layers=EDGE_LAYERS)
+            final, traj = errors.raise_if_failed((final, traj), final.failure, **_failure_context(config, params))
         return final, traj
 
     return run
+
+
+def _failure_context(config, params):
+    """What a failure message needs besides the record: the static facts of the grid and the diffusion number
+    (for :func:`errors.raise_if_failed` in the program and :func:`errors.describe` on the host)."""
+    n_unb = sum(not p for p in config.grid.periodic)
+    return {"max_shift": config.max_shift, "unbounded_axes": n_unb, "h": config.grid.h,
+            "diffusion_number": params.nu * params.dt / config.grid.h**2 if n_unb else None,
+            "min_across": MIN_POINTS_ACROSS, "edge_layers": EDGE_LAYERS}
 
 
 @functools.lru_cache(maxsize=32)
@@ -256,9 +261,5 @@ def simulate(config: Config, state: State, params: Params, n_steps: int, save_ev
     with errors.reraise():
         final, traj = jax.block_until_ready(fn(state, params, constants(config, state.omega.dtype)))
     if host_check and bool(final.failed):
-        n_unb = sum(not p for p in config.grid.periodic)
-        dn = float(params.nu * params.dt / config.grid.h**2) if n_unb else None
-        raise errors.SimulationError(errors.describe(
-            final.failure, max_shift=config.max_shift, unbounded_axes=n_unb, diffusion_number=dn, h=config.grid.h,
-            min_across=MIN_POINTS_ACROSS, edge_layers=EDGE_LAYERS))
+        raise errors.SimulationError(errors.describe(final.failure, **_failure_context(config, params)))
     return final, traj

@@ -226,13 +226,26 @@ def test_momentum_is_conserved_in_a_periodic_box():
     Booked as one fluid with the bodies' extra mass it is conserved to 2e-5
     (this fails if the drift used another area than the body's mass, e.g. the
     projection weight's node count, which gave 1e-3). Booked with exactly
-    rigid bodies it is conserved only to 5e-3 at dt = 0.01, not the issue's
-    1e-3: the impulse in transit inside the bodies is first order in dt and
-    the outer half of H's band first order in h (README).
+    rigid bodies it is conserved to 5e-3 at this resolution (96^2, dt = 0.01):
+    the slip at the bodies' edge is first order in h (the slow test below
+    reaches 1e-3 at 384^2; README).
     """
     one_fluid, rigid = _momentum_errors(0.01)
     assert one_fluid < 1e-4
     assert rigid < 1e-2
+
+
+@pytest.mark.slow
+def test_rigid_momentum_is_first_order_and_reaches_1e_3():
+    """Booked with exactly rigid bodies, momentum converges at first order when h and dt are refined together
+    (the slip inside the bodies' edge, sum int H_i (V_i - u), is a discretisation error in h, not in dt): measured
+    4.8e-3 (96^2, dt = 0.01), 1.9e-3 (192^2, 0.005) and 8.9e-4 (384^2, 0.0025, 400 steps); at a fixed h it does
+    not fall with dt alone (96^2: 4.8e-3 / 4.9e-3 / 5.8e-3 at dt = 0.01 / 0.005 / 0.0025). The issue's 1e-3 holds
+    from 384^2 at dt = 0.0025."""
+    coarse = _momentum_errors(0.005, n=192)[1]
+    fine = _momentum_errors(0.0025, n=384)[1]
+    assert fine < 1e-3
+    assert fine < 0.6 * coarse
 
 
 @pytest.mark.x64

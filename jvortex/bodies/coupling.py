@@ -66,8 +66,32 @@ every kernel and at any :math:`\nu`). Iterated updates without transport give :m
 accelerates 14.9 % (:math:`\varepsilon = 2h`) and 6.5 % (:math:`\varepsilon = h`) too slowly at
 :math:`\rho_s/\rho_f` = 1.01, R/h = 8, off the lattice, and 2.6 % at R/h = 16 (first order in h;
 ``tests/bodies/test_coupling.py``): the free-body cases use :math:`\varepsilon = h`. Two penalization
-updates per step do not help (the error follows the number of updates), nor does a smooth share of the
-rigid region (its small weights are slow modes).
+updates per step do not help (the error follows the number of updates).
+
+**Why the goal of 3 % at R/h = 8 is out of reach of a node-based rigid region.** Measured on the released
+disc (:math:`\rho_s/\rho_f` = 1.01; R/h = 8 / 16):
+
+* any exact discrete projection of the node set (spectral, 2nd- or 4th-order collocated, or the
+  staggered-equivalent pair whose 5-point Laplacian makes it exact on the lattice; periodic box, against
+  the converged value): -3.8 / -1.7 % (-0.6 % at R/h = 32). This is the node set's floor: the fluid in the
+  staircase's notches moves with the body, so its inertial envelope lies about 0.2 h outside its area;
+* a 6th-order curl and :math:`\varepsilon = h/2`: -4.9 / -1.3 %;
+* the rigid region retracted by 0.2 h (:math:`\phi > 0.2h`, as immersed-boundary codes retract their
+  markers, Breugem 2012): -2.2 / +0.2 % (-1.8 / +0.2 % at 1.5, -0.4 / +0.1 % at 10), which meets it, but the
+  viscous no-slip surface moves in with it: the Stokes drag of the ``stokes-array`` case at
+  :math:`\phi` = 0.05, a/h = 16 goes from -1.7 % to -3.2 % (its tolerance is 2 %);
+* a smooth share, the reset :math:`u \leftarrow (1 - \chi)u + \chi\bar u` with :math:`\chi` a Heaviside of
+  width h centred 0.5 h inside: -3.6 / -0.9 %, and the body's response no longer depends on where it sits on
+  the lattice (within 0.2 %; the sharp region gives -2.3 to -6.8 % at R/h = 8 as the disc's centre moves
+  over a cell), but the same Stokes drag falls to -2.9 %
+  (a partly reset node is a porous layer for the viscous flow and counts whole in the inertia: its fluid
+  lags by :math:`(1 - w)/w` of a step's change and carries it).
+
+The inertia sees the cells of the rigid region, the viscous no-slip its outermost nodes (0.18 h inside the
+surface once the splitting slip is corrected, at every :math:`\nu\Delta t/h^2` from 0.1 to 1.6): on a
+node-based rigid region the two are about 0.4 h apart and no shift of the region meets both the added-mass
+goal and the low-Re drags. That needs an edge whose cut cells keep their fluid part moving with the fluid
+(a cut-cell or ghost-fluid reset), a different treatment of the boundary.
 
 The two-level recursion is stable for :math:`\rho_s/\rho_f > 1/3` in the lumped model where one
 update restores half the slip (its error factor is :math:`(1 - \rho_f/\rho_s)/2` per step); a rising

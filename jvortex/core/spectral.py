@@ -20,8 +20,8 @@ import jax.numpy as jnp
 
 from jvortex.core.grid import Grid
 
-__all__ = ["rfft", "irfft", "wavenumber", "k_squared", "inverse_laplacian", "derivative", "curl_inverse_laplacian",
-           "gradient", "impulse", "spectral_shape"]
+__all__ = ["rfft", "irfft", "mode_index", "wavenumber", "k_squared", "inverse_laplacian", "derivative", "curl_inverse_laplacian",
+           "gradient", "impulse", "spectral_shape", "two_thirds_mask", "solenoidal"]
 
 
 def _axes(grid: Grid):
@@ -44,16 +44,22 @@ def irfft(grid: Grid, fh, dtype=None):
     return out if dtype is None else out.astype(dtype)
 
 
-def wavenumber(grid: Grid, axis: int, dtype, zero_nyquist: bool = False):
-    r"""Angular wavenumbers :math:`k_a` along ``axis``, broadcastable to :func:`spectral_shape`,
-    generated from iota (``rfftfreq`` order on the last axis, ``fftfreq`` elsewhere)."""
+def mode_index(grid: Grid, axis: int):
+    r"""The integer mode numbers :math:`m` along ``axis`` (``int32``, ``rfftfreq`` order on the last axis,
+    ``fftfreq`` elsewhere), broadcastable to :func:`spectral_shape`; :math:`k_a = 2\pi m/L_a`."""
     n = grid.shape[axis]
     last = axis == grid.ndim - 1
-    m_len = n // 2 + 1 if last else n
     shape = [1] * grid.ndim
-    shape[axis] = m_len
+    shape[axis] = n // 2 + 1 if last else n
     i = jax.lax.broadcasted_iota(jnp.int32, tuple(shape), axis)
-    m = i if last else jnp.where(i <= (n - 1) // 2, i, i - n)
+    return i if last else jnp.where(i <= (n - 1) // 2, i, i - n)
+
+
+def wavenumber(grid: Grid, axis: int, dtype, zero_nyquist: bool = False):
+    r"""Angular wavenumbers :math:`k_a` along ``axis``, broadcastable to :func:`spectral_shape`,
+    generated from iota (:func:`mode_index`)."""
+    n = grid.shape[axis]
+    m = mode_index(grid, axis)
     if zero_nyquist and n % 2 == 0:
         m = jnp.where(jnp.abs(m) == n // 2, 0, m)
     return m.astype(dtype) * jnp.asarray(2 * math.pi / grid.length[axis], dtype)
@@ -98,6 +104,36 @@ def gradient(grid: Grid, fh, dtype=None):
     lead = fh.ndim - grid.ndim
     parts = [irfft(grid, derivative(grid, fh, a), dtype) for a in range(grid.ndim)]
     return jnp.stack(parts, axis=lead)
+
+
+def two_thirds_mask(grid: Grid, dtype):
+    r"""The 2/3 rule's mask on :func:`spectral_shape`: 1 where every :math:`|m_a| < n_a/3`, else 0
+    (Orszag 1971, J. Atmos. Sci. 28, 1074): the retained band of a quadratic product computed on the
+    nodes, the modes its aliases do not reach from inputs in the same band."""
+    keep = None
+    for a in range(grid.ndim):
+        ok = 3 * jnp.abs(mode_index(grid, a)) < grid.shape[a]
+        keep = ok if keep is None else keep & ok
+    return keep.astype(dtype)
+
+
+def solenoidal(grid: Grid, fh):
+    r"""The divergence-free part of a 3-D field from its transform ``fh`` ``(3, *spectral_shape)``:
+    :math:`\hat f - k(k\cdot\hat f)/|k|^2` (the Leray projection; the mean is kept). The Nyquist modes of
+    even axes, which the odd derivatives drop (module docstring), are dropped here too: they carry no
+    velocity, and a projection with :math:`k = 0` there would keep their divergence."""
+    rdt = fh.real.dtype
+    keep = None
+    for a in range(grid.ndim):
+        n = grid.shape[a]
+        if n % 2 == 0:
+            ok = jnp.abs(mode_index(grid, a)) != n // 2
+            keep = ok if keep is None else keep & ok
+    k = [wavenumber(grid, a, rdt) for a in range(grid.ndim)]
+    div = sum(k[a] * fh[a] for a in range(grid.ndim))  # k . f (the i's cancel)
+    inv = inverse_laplacian(grid, rdt)
+    out = jnp.stack([fh[a] - k[a] * div * inv for a in range(grid.ndim)])
+    return out if keep is None else out * keep.astype(rdt)
 
 
 def impulse(grid: Grid, wh):

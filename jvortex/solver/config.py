@@ -126,6 +126,16 @@ class Config:
         (:mod:`jvortex.bodies.collisions`) in grid spacings (>= 1).
       collision_stiffness: the coefficient :math:`c` of
         :math:`\kappa_{ij} = c\,v_{ij}^2` (:func:`jvortex.bodies.collisions.level_set_collisions`).
+      dealias: 3-D periodic grids: the stretching term :math:`(\omega\cdot\nabla)u`, a product formed on the
+        nodes, is cut to the 2/3 rule's band (:func:`jvortex.core.spectral.two_thirds_mask`) before the
+        particles take it. Without it the grid-scale modes of an unresolved flow grow without bound (the
+        Taylor-Green vortex at Re 1600 blows up at t = 4-5 at 16^3-64^3, with its energy above the initial
+        value; README "3-D"). No effect in 2-D or on unbounded grids.
+      reproject_every: 3-D periodic grids: every this many steps the vorticity is made solenoidal at the
+        start of the transport, :math:`\omega \leftarrow \omega - \nabla\Delta^{-1}(\nabla\cdot\omega)`
+        (:func:`jvortex.core.spectral.solenoidal`): the remeshing and the stretching let
+        :math:`\nabla\cdot\omega` drift, and the velocity solve ignores that part. ``0``: never. No effect in
+        2-D or on unbounded grids.
       stages: :class:`Stages`, builders that replace stages of the step (default: none replaced).
     """
 
@@ -144,6 +154,8 @@ class Config:
     mean_flow: str = "fixed"
     collision_range: float = 2.0
     collision_stiffness: float = collisions.LEVEL_SET_STIFFNESS
+    dealias: bool = True
+    reproject_every: int = 1
     stages: Stages = Stages()
 
     def __post_init__(self):
@@ -189,6 +201,11 @@ class Config:
                              "must be >= 1 (a range below the grid spacing is not resolved)")
         if not (math.isfinite(self.collision_stiffness) and self.collision_stiffness > 0):
             raise ValueError(f"collision_stiffness={self.collision_stiffness!r}: must be finite and > 0")
+        if not isinstance(self.dealias, bool):
+            raise ValueError(f"dealias={self.dealias!r}: expected True or False")
+        if isinstance(self.reproject_every, bool) or int(self.reproject_every) != self.reproject_every \
+                or self.reproject_every < 0:
+            raise ValueError(f"reproject_every={self.reproject_every!r}: must be an integer >= 0 (0: never)")
         if not isinstance(self.stages, Stages):
             raise ValueError(f"stages={self.stages!r}: expected a jvortex.Stages")
 

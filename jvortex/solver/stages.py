@@ -273,7 +273,9 @@ def make_transport_stage(config: Config, ops: Operators):
     solves :math:`u = U_\infty + \nabla\times(-\Delta)^{-1}\omega` on the grid and interpolates it back
     (time-consistent stages, Cottet & Koumoutsakos 2000 ch. 7), in 3-D with the stretching
     :math:`(\omega\cdot\nabla)u` (:math:`\nabla u` from :math:`\hat u` on periodic grids; the product runs at
-    ``precision=HIGHEST``, never TF32 on GPUs). The first
+    ``precision=HIGHEST``, never TF32 on GPUs); on 3-D periodic grids the stretching is cut to the 2/3 rule's
+    band (``config.dealias``) and the vorticity is made solenoidal before the particles are born
+    (``config.reproject_every``). The first
     stage's velocity comes from ``spectrum`` when given. A stage's remesh weights are computed once
     and shared by its remesh, interpolation and overflow check. Records the first failure in
     ``state.failure`` (:mod:`jvortex.solver.errors`): a stencil overflow, or non-finite positions or
@@ -297,9 +299,23 @@ def make_transport_stage(config: Config, ops: Operators):
         stretch = None
         if nd == 3:  # g[i, j] = d_j u_i of the induced velocity (U_inf has none)
             stretch = jnp.einsum("j...,ij...->i...", omega, g, precision=HIGHEST)
+            if periodic and config.dealias:  # the product's band beyond 2/3 is aliased: drop it
+                mask = spectral.two_thirds_mask(grid, omega.dtype)
+                stretch = spectral.irfft(grid, spectral.rfft(grid, stretch) * mask, omega.dtype)
         return u + U.astype(omega.dtype).reshape(expand), stretch
 
+    reproject = nd == 3 and periodic and config.reproject_every > 0
+
+    def solenoidal(state: State, spectrum):
+        """The state's vorticity made solenoidal on the steps ``config.reproject_every`` divides."""
+        wh = spectral.rfft(grid, state.omega) if spectrum is None else spectrum
+        on = (state.step % config.reproject_every) == 0
+        wh = jnp.where(on, spectral.solenoidal(grid, wh), wh)
+        return dataclasses.replace(state, omega=spectral.irfft(grid, wh, state.omega.dtype)), wh
+
     def transport(state: State, params: Params, spectrum):
+        if reproject:
+            state, spectrum = solenoidal(state, spectrum)
         omega = state.omega
         dtype = omega.dtype
         dt = params.dt.astype(dtype)

@@ -44,3 +44,42 @@ def test_a_2d_periodic_rk2_step_costs_7_ffts_in_a_rollout():
     counts = bench.fft_counts(64)
     assert counts["step"] == 9, counts
     assert counts["rollout_step"] == 7, counts
+
+
+def test_two_thirds_mask_keeps_the_band_below_a_third_of_the_nodes():
+    g = jv.Grid((12, 9, 16), 0.0, (12 / 16, 9 / 16, 1.0))
+    mask = np.asarray(spectral.two_thirds_mask(g, jnp.float32))
+    m = [np.fft.fftfreq(12, 1 / 12), np.fft.fftfreq(9, 1 / 9), np.fft.rfftfreq(16, 1 / 16)]
+    M = np.meshgrid(*m, indexing="ij")
+    expected = (np.abs(M[0]) < 4) & (np.abs(M[1]) < 3) & (np.abs(M[2]) < 16 / 3)
+    assert mask.shape == spectral.spectral_shape(g)
+    np.testing.assert_array_equal(mask, expected.astype(np.float32))
+
+
+def _divergence(grid, fh):
+    """max |div f| on the nodes from the transform, with the odd-derivative convention (Nyquist dropped)."""
+    return float(jnp.max(jnp.abs(sum(spectral.irfft(grid, spectral.derivative(grid, fh[a], a)) for a in range(3)))))
+
+
+@pytest.mark.x64
+def test_solenoidal_removes_the_divergence_and_keeps_a_solenoidal_field():
+    """The Leray projection: a random field's divergence goes to round-off; the curl of a field (solenoidal)
+    comes back unchanged but for its Nyquist modes; the projection is idempotent; the mean is kept."""
+    g = jv.Grid((16, 12, 10), 0.0, (1.6, 1.2, 1.0))
+    rng = np.random.default_rng(0)
+    f = jnp.asarray(rng.standard_normal((3,) + g.shape))
+    fh = spectral.rfft(g, f)
+    ph = spectral.solenoidal(g, fh)
+    assert _divergence(g, fh) > 1.0
+    assert _divergence(g, ph) < 1e-12 * float(jnp.max(jnp.abs(f)))
+    np.testing.assert_allclose(np.asarray(spectral.solenoidal(g, ph)), np.asarray(ph), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(ph[:, 0, 0, 0]), np.asarray(fh[:, 0, 0, 0]))
+    # a smooth curl (no Nyquist content) is left alone
+    x, y, z = g.mesh()
+    kx, ky, kz = 2 * np.pi / 1.6, 2 * np.pi / 1.2, 2 * np.pi / 1.0
+    a = np.stack([np.sin(kx * x) * np.cos(ky * y), np.cos(kz * z) * np.sin(kx * x), np.sin(2 * ky * y)])
+    ah = spectral.rfft(g, jnp.asarray(a))
+    curl = jnp.stack([spectral.derivative(g, ah[2], 1) - spectral.derivative(g, ah[1], 2),
+                      spectral.derivative(g, ah[0], 2) - spectral.derivative(g, ah[2], 0),
+                      spectral.derivative(g, ah[1], 0) - spectral.derivative(g, ah[0], 1)])
+    np.testing.assert_allclose(np.asarray(spectral.solenoidal(g, curl)), np.asarray(curl), atol=1e-12)

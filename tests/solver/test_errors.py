@@ -98,6 +98,10 @@ def test_init_state_accepts_float32_and_lists():
         (dict(remesh="splat"), "remesh='splat'"),
         (dict(max_shift=0), "max_shift=0"),
         (dict(max_shift=1.5), "max_shift=1.5"),
+        (dict(dealias=1), "dealias=1"),
+        (dict(reproject_every=-1), "reproject_every=-1"),
+        (dict(reproject_every=1.5), "reproject_every=1.5"),
+        (dict(reproject_every=True), "reproject_every=True"),
     ],
 )
 def test_config_rejects(kwargs, match):

@@ -142,3 +142,51 @@ def test_translated_vortex_is_carried_by_the_free_stream():
 def test_translated_vortex_check_fails_with_broken_advection(broken):
     err = translated_taylor_green_error(jv.Config(GRID, kernel="lambda42", stages=jv.Stages(transport=broken)))
     assert err > 10 * TRANSLATION_TOL, err
+
+
+# -- 3-D: the Taylor-Green vortex at Re 1600 on a grid far too coarse for it -------------------------------------
+
+def _taylor_green_energies(config, dt, steps, every):
+    """Kinetic energy / initial of the Taylor-Green vortex (Re 1600) every ``every`` steps, and the final state."""
+    g = config.grid
+    x, y, z = g.mesh()
+    w0 = np.stack([-np.cos(x) * np.sin(y) * np.sin(z), -np.sin(x) * np.cos(y) * np.sin(z),
+                   2 * np.sin(x) * np.sin(y) * np.cos(z)]).astype(np.float32)
+    velocity = jv.make_velocity_solver(g)
+    params = jv.make_params(1 / 1600, dt, ndim=3)
+    step = jax.jit(lambda s: jax.lax.fori_loop(0, every, lambda i, s: jv.make_step(config)(s, params), s))
+    state = jv.init_state(config, jnp.asarray(w0))
+    energy = lambda s: 0.5 * float(jnp.mean(jnp.sum(velocity(s.omega) ** 2, axis=0)))  # noqa: E731
+    e0, out = energy(state), []
+    for _ in range(steps // every):
+        state = step(state)
+        out.append(energy(state) / e0)
+    return np.asarray(out), state
+
+
+def test_unresolved_3d_taylor_green_stays_bounded():
+    """The Taylor-Green vortex at Re 1600 on 16^3 (dissipation scale far below h): with the stretching cut to the
+    2/3 rule's band and the vorticity made solenoidal every step (the defaults) the energy stays below its
+    initial value and the run stays finite to t = 8 (measured: to t = 20 at 16^3 and 32^3). Without them the
+    same run's energy passes its initial value by t = 3 and the run fails by t = 7 (the step before this fix)."""
+    g = jv.Grid((16, 16, 16), 0.0, 2 * math.pi)
+    fixed, state = _taylor_green_energies(jv.Config(g, kernel="lambda42"), 0.1, 80, 10)
+    assert not bool(state.failed)
+    assert np.all(np.isfinite(fixed)) and fixed.max() < 1.0, fixed
+    assert 0.6 < fixed[-1] < 0.8, fixed  # it does dissipate (measured 0.70 at t = 8)
+    old, state = _taylor_green_energies(jv.Config(g, kernel="lambda42", dealias=False, reproject_every=0), 0.1, 80, 10)
+    assert bool(state.failed) or not np.all(np.isfinite(old)) or old.max() > 2.0, old
+
+
+@pytest.mark.parametrize("every, step, removed", [(1, 0, True), (2, 0, True), (2, 1, False), (0, 0, False)])
+def test_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, removed):
+    """A pure-gradient vorticity omega = grad(phi) carries no velocity; the step's reprojection (on the steps
+    ``reproject_every`` divides) removes it, and without one it stays (nothing moves it)."""
+    g = jv.Grid((12, 12, 12), 0.0, 2 * math.pi)
+    x, y, z = g.mesh()
+    w0 = np.stack([np.cos(x) * np.sin(2 * y), 2 * np.sin(x) * np.cos(2 * y), 0 * z]).astype(np.float32)  # grad(sin x sin 2y)
+    config = jv.Config(g, reproject_every=every)
+    state = dataclasses.replace(jv.init_state(config, jnp.asarray(w0)), step=jnp.asarray(step, jnp.int32))
+    out = jv.make_step(config)(state, jv.make_params(1e-9, 0.1, ndim=3))
+    left = float(jnp.max(jnp.abs(out.omega))) / np.abs(w0).max()
+    assert (left < 1e-5) if removed else (left > 0.99), left

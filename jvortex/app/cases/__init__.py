@@ -28,6 +28,7 @@ _MODULES = {
     "free-disk-shear": "free_disk_shear",
     "stokes-array": "stokes_array",
     "faxen-channel": "faxen_channel",
+    "taylor-green-3d": "taylor_green_3d",
 }
 
 __all__ = ["Case", "Check", "Setup", "Validation", "get_case", "names"]

@@ -1,0 +1,152 @@
+r"""The Taylor-Green vortex at Re 1600 (3-D, periodic :math:`(2\pi)^3`) against a 512^3 DNS.
+
+.. math::  u = \sin x\cos y\cos z, \qquad v = -\cos x\sin y\cos z, \qquad w = 0, \qquad \nu = 1/1600,
+
+so :math:`\omega = (-\cos x\sin y\sin z, -\sin x\cos y\sin z, 2\sin x\sin y\cos z)` and :math:`E(0) = 1/8`
+(the mean of :math:`|u|^2/2`). The flow stays laminar to :math:`t \approx 3`, then its vortex sheets roll
+up and break down; the dissipation :math:`-dE/dt` peaks at 0.012856 at :math:`t = 8.98` and decays as
+the turbulence does.
+
+Reference: the DNS of Dairay, Lamballais, Laizet & Vassilicos (2017), J. Comput. Phys. 337, 252-274
+(Incompact3d, 512^3), columns :math:`t`, :math:`E`, :math:`-dE/dt`, :math:`\nu\langle\partial_j u_i
+\partial_j u_i\rangle` in ``data/tgv-re1600/dairay2017.csv``. Anchor for a vortex method on this flow: van
+Rees, Leonard, Pullin & Koumoutsakos (2011), J. Comput. Phys. 230, 2794-2805.
+
+Ours: :math:`E` from the velocity of every save, :math:`-dE/dt` by central differences of it, and
+:math:`\nu\int|\omega|^2/|\Omega|` (equal to :math:`-dE/dt` for a resolved periodic flow; the gap between
+the two is the scheme's own dissipation).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from jvortex import solver
+from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
+from jvortex.app.plotting import figure, save
+from jvortex.core.grid import Grid
+from jvortex.core.poisson import make_velocity_solver
+
+CITATION = ("Dairay, Lamballais, Laizet & Vassilicos (2017), J. Comput. Phys. 337, 252-274 (DNS, 512^3); "
+            "van Rees, Leonard, Pullin & Koumoutsakos (2011), J. Comput. Phys. 230, 2794-2805 (vortex method)")
+DATA = Path(__file__).parent / "data" / "tgv-re1600" / "dairay2017.csv"
+
+DEFAULTS = {"n": 64, "nu": 1 / 1600, "kernel": "lambda42", "dt": 0.04, "t_end": 12.0, "save_dt": 0.2}
+FULL = {}
+# The quick variant: 48^3 to t = 3, the laminar phase. Measured (float32, Lambda4,2, dt = 0.05), over
+# 1 <= t <= 3 against the DNS: nu int|omega|^2 within 1.7 % (checked, 2 %), the energy within 0.04 %, -dE/dt
+# within 6 % (the scheme's own dissipation as the sheets form). At 32^3: 3.9 %, 0.19 % and 26 % (fails); at
+# 64^3 -dE/dt is within 1.5 % to t = 3.4. The energy alone could not fail: it falls by 1.7 % over the phase.
+QUICK = {"n": 48, "dt": 0.05, "t_end": 3.0, "save_dt": 0.1}
+QUICK_TOL = 0.02  # on nu int|omega|^2 over the laminar phase (the issue's 2 %)
+LAMINAR = (1.0, 3.0)
+PEAK_TOL, PEAK_TIME_TOL = 0.05, 0.03  # the issue's goal at 128^3
+
+
+def load_reference():
+    """``(t, E, -dE/dt, nu <grad u : grad u>)`` of the DNS (:data:`DATA`)."""
+    d = np.loadtxt(DATA, delimiter=",", comments="#")
+    return d[:, 0], d[:, 1], d[:, 2], d[:, 3]
+
+
+def initial_vorticity(grid: Grid) -> np.ndarray:
+    r"""The Taylor-Green vorticity :math:`(-\cos x\sin y\sin z, -\sin x\cos y\sin z, 2\sin x\sin y\cos z)`."""
+    x, y, z = grid.mesh()
+    return np.stack([-np.cos(x) * np.sin(y) * np.sin(z), -np.sin(x) * np.cos(y) * np.sin(z),
+                     2 * np.sin(x) * np.sin(y) * np.cos(z)])
+
+
+def setup(p) -> Setup:
+    r"""The Taylor-Green vortex on an ``n``-cubed periodic box :math:`[0, 2\pi)^3`, kernel ``kernel``, step ``dt``
+    (shortened to end on ``t_end``), saved every ``save_dt``."""
+    n = p["n"]
+    grid = Grid((n, n, n), 0.0, 2 * math.pi, "periodic")
+    config = solver.Config(grid, kernel=p["kernel"])
+    omega = jnp.asarray(initial_vorticity(grid), jnp.float32)
+    n_steps, save_every, dt = steps_for(p["t_end"], p["dt"], n_saves=int(round(p["t_end"] / p["save_dt"])))
+    return Setup(config, solver.init_state(config, omega), solver.make_params(p["nu"], dt, ndim=3), n_steps,
+                 save_every, {"vmax": 10.0})
+
+
+def energy_history(s: Setup):
+    r"""Run ``s``; return ``(t, E, nu<|omega|^2>, state)``: the mean kinetic energy and the mean enstrophy times
+    :math:`\nu` at every save, from the start."""
+    final, traj = solver.simulate(s.config, s.state, s.params, s.n_steps, s.save_every, save_fields=False)
+    box = (2 * math.pi) ** 3
+    d = traj.diagnostics
+    t = np.concatenate([[0.0], np.asarray(traj.t)])
+    omega0 = np.asarray(s.state.omega, np.float64)
+    velocity = make_velocity_solver(s.config.grid)
+    e0 = 0.5 * float(jnp.mean(jnp.sum(velocity(s.state.omega) ** 2, axis=0)))
+    E = np.concatenate([[e0], np.asarray(d["energy"]) / box])
+    nu = float(s.params.nu)
+    ens = np.concatenate([[nu * float(np.mean(np.sum(omega0**2, axis=0)))], nu * np.asarray(d["enstrophy"]) / box])
+    return t, E, ens, final
+
+
+def validate(quick: bool = False, outdir: str = "validation") -> Validation:
+    r"""64^3 to :math:`t = 12` (``quick``: 48^3 to :math:`t = 3`) against the DNS.
+
+    Checks (full): the energy never above its initial value; the peak of :math:`-dE/dt` within 5 % of the
+    DNS's and its time within 3 % (the issue's goal at 128^3; at 64^3 the peak is 0.01284 at t = 8.2, 9 % early,
+    from saves 0.48 apart). Quick: :math:`\nu\int|\omega|^2`
+    within 2 % of the DNS's :math:`-dE/dt` over the laminar phase :math:`1 \le t \le 3`. Draws
+    ``<outdir>/taylor-green-3d.png``.
+    """
+    p = CASE.params(QUICK if quick else FULL)
+    s = setup(p)
+    t, E, ens, final = energy_history(s)
+    tr, Er, dr, _ = load_reference()
+    dEdt = -np.gradient(E, t)
+    ref_E = np.interp(t, tr, Er)
+    ref_d = np.interp(t, tr, dr)
+    checks = []
+    window = (t >= LAMINAR[0]) & (t <= min(LAMINAR[1], t[-1]))
+    dev_ens = float(np.max(np.abs(ens[window] / ref_d[window] - 1)))
+    dev_E = float(np.max(np.abs(E[window] / ref_E[window] - 1)))
+    row = {"n": p["n"], "dt": float(s.params.dt), "steps": int(s.n_steps), "E_end/E0": float(E[-1] / E[0]),
+           "max_E/E0": float(np.max(E) / E[0]), "laminar_dissipation_dev": dev_ens, "laminar_energy_dev": dev_E}
+    if quick:
+        checks.append(Check(f"quick ({p['n']}^3): nu int|omega|^2 against the DNS's -dE/dt over {LAMINAR[0]:g} <= t <= "
+                            f"{LAMINAR[1]:g} (max relative deviation)", dev_ens, 0.0, f"<= {QUICK_TOL:g}",
+                            dev_ens <= QUICK_TOL))
+    else:
+        checks.append(Check(f"energy never above its initial value to t = {t[-1]:g} (max E/E0)", float(np.max(E) / E[0]),
+                            1.0, "<= 1", bool(np.max(E) <= E[0] * (1 + 1e-6)) and not bool(final.failed)))
+        inner = slice(1, -1)
+        k = int(np.argmax(dEdt[inner])) + 1
+        kr = int(np.argmax(dr))
+        peak, t_peak = float(dEdt[k]), float(t[k])
+        checks.append(Check(f"{p['n']}^3: peak -dE/dt against the DNS's {dr[kr]:.5f}", peak, round(float(dr[kr]), 6),
+                            f"within {PEAK_TOL:.0%}", abs(peak / dr[kr] - 1) <= PEAK_TOL))
+        checks.append(Check(f"{p['n']}^3: time of the peak against the DNS's {tr[kr]:.2f}", t_peak, round(float(tr[kr]), 3),
+                            f"within {PEAK_TIME_TOL:.0%}", abs(t_peak / tr[kr] - 1) <= PEAK_TIME_TOL))
+        row.update(peak=peak, t_peak=t_peak, rms_dEdt=float(np.sqrt(np.mean((dEdt[inner] - ref_d[inner]) ** 2))))
+    fig, axes = figure(1, 2, figsize=(12, 4.5))
+    shown = tr <= t[-1] * (1 + 1e-9)
+    tr, dr, Er = tr[shown], dr[shown], Er[shown]
+    axes[0].plot(tr, dr, "k-", lw=1.0, label="DNS 512³ (Dairay et al. 2017)")
+    axes[0].plot(t[1:-1], dEdt[1:-1], "C0-", label=f"jvortex {p['n']}³, −dE/dt")
+    axes[0].plot(t, ens, "C0--", lw=0.8, label=f"jvortex {p['n']}³, ν⟨|ω|²⟩")
+    axes[0].set(xlabel="t", ylabel="dissipation", xlim=(0, t[-1]), title="Taylor–Green vortex, Re 1600")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(tr, Er, "k-", lw=1.0, label="DNS")
+    axes[1].plot(t, E, "C0-", label=f"jvortex {p['n']}³")
+    axes[1].set(xlabel="t", ylabel="E", xlim=(0, t[-1]))
+    axes[1].legend(fontsize=8)
+    fig_path = save(fig, os.path.join(outdir, "taylor-green-3d.png"))
+    return Validation("taylor-green-3d", CITATION, checks, fig_path, [row])
+
+
+CASE = Case(
+    name="taylor-green-3d",
+    description="3-D Taylor-Green vortex at Re 1600 against the 512^3 DNS of Dairay et al. (2017)",
+    defaults=DEFAULTS,
+    setup=setup,
+    validate=validate,
+)

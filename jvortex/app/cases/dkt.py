@@ -46,15 +46,21 @@ PEAK_WIDEN = 0.05  # the band of the two references' peak fall speeds, widened b
 T_DRAFTING, T_LONG = 0.15, 0.3
 
 DEFAULTS = dict(sedimentation.DEFAULTS, nu=0.01, density=1.5, t_end=0.4, resolution=16)
-FULL = {"resolution": 24}
-REFINEMENT = (16,)  # reported beside the full run
+# The full run is d/h = 48, the coarsest resolution at which every check passes: the leading disc's peak fall
+# speed after the kiss converges slowly from below (12.78, 15.35, 16.39, 17.72 cm/s at d/h = 16, 24, 32, 48; the
+# band starts at 17.13). Its onset is set by how long the kissing pair stays in line, and the pair turns early
+# on coarse grids: the discs' offset of d/250 moves one node of the leading disc's rigid region across its edge,
+# a lattice asymmetry that spins a lone disc at 0.5 rad/s by t = 0.05 s at d/h = 16 (none on the axis), and
+# that falls with h (README "Free bodies"). Coarser runs are reported beside it.
+FULL = {"resolution": 48}
+REFINEMENT = (16, 24, 32)  # reported beside the full run
 # The quick variant: d/h = 12 to t = 0.17 s, through the drafting and the approach (the kiss follows at
 # 0.17 s), compared with the full run over the same time. The band centres are the full validation's run
-# (d/h = 24, float32; `jvortex validate dkt` reports them in its table as t_approach and v_peak_trailing): the
-# approach time, when the gap first falls below d/2, 0.1514 s, and the trailing disc's largest fall speed up to
-# t = 0.17 s, 19.37 cm/s (Uhlmann 2005: 19.3 cm/s at t = 0.165 s). The quick run gives 0.1515 s and 17.87 cm/s
-# (-7.7 %; the speed converges slowly: 18.61 at d/h = 16). Bands: 0.005 s (3 %) on the approach time; 11 % on the
-# speed, 1.4 times the d/h = 12 deficit. (The collision force holds the discs about 2h apart, so a gap criterion
+# (d/h = 48, float32; `jvortex validate dkt` reports them in its table as t_approach and v_peak_trailing): the
+# approach time, when the gap first falls below d/2, 0.1521 s, and the trailing disc's largest fall speed up to
+# t = 0.17 s, 19.83 cm/s (Uhlmann 2005: 19.3 cm/s at t = 0.165 s). The quick run gives 0.1515 s and 17.87 cm/s
+# (-9.9 %; the speed converges slowly: 18.61, 19.37, 19.59 at d/h = 16, 24, 32). Bands: 0.005 s (3 %) on the
+# approach time; 11 % on the speed. (The collision force holds the discs about 2h apart, so a gap criterion
 # finer than d/2 is not reached at every resolution: at d/h = 10 the gap stays above d/4.) Broken on purpose
 # (tests/app/test_quick_checks.py, float32), the coupling fails them: with the fluid's force on the discs halved
 # the approach comes early and the speed peaks far above the band (before this issue's changes: 0.132 s and
@@ -63,7 +69,7 @@ REFINEMENT = (16,)  # reported beside the full run
 QUICK = {"resolution": 12, "t_end": 0.17}
 QUICK_T = 0.17
 APPROACH = 0.5
-QUICK_REF = {"t_approach": 0.1514, "v_peak": 19.37}
+QUICK_REF = {"t_approach": 0.1521, "v_peak": 19.83}
 QUICK_BAND = {"t_approach": 0.005, "v_peak": 0.11}
 
 
@@ -196,8 +202,8 @@ def _run(p):
 
 
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
-    r"""Drafting, kissing and tumbling at d/h = 24 to t = 0.4 s against Uhlmann (2005) and Koblitz et al.
-    (2017), with d/h = 16 reported beside it (``quick``: d/h = 12 to t = 0.17 s).
+    r"""Drafting, kissing and tumbling at d/h = 48 to t = 0.4 s against Uhlmann (2005) and Koblitz et al.
+    (2017), with d/h = 16, 24 and 32 reported beside it (``quick``: d/h = 12 to t = 0.17 s).
 
     Checks (full): no overlap (gap :math:`\ge 0` at every step); for each disc the RMS deviation of the
     fall velocity from Uhlmann's over :math:`0 \le t \le 0.15` s within 0.02 :math:`u_\mathrm{ref}`

@@ -204,3 +204,15 @@ def test_validate_exits_1_when_a_check_fails(tmp_path, capsys):
     failed = [c["name"] for c in res["checks"] if not c["passed"]]
     assert rc == 1 and not res["passed"] and len(res["checks"]) == 3, res
     assert len(failed) == 1 and "U_inf" in failed[0], failed
+
+
+# -- 3-D: the quick Taylor-Green vortex at Re 1600 -------------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("factor", [0.0, -1.0])
+def test_taylor_green_3d_quick_fails_with_broken_transport(factor, tmp_path):
+    """The laminar phase's dissipation nu<|omega|^2> leaves its 2 % band when the particles are not moved
+    (or moved backwards): the vortex sheets that raise it are made by the transport."""
+    with broken_velocity(factor, "transport"):
+        v = get_case("taylor-green-3d").validate(quick=True, outdir=str(tmp_path))
+    assert not v.checks[0].passed, (v.checks[0].name, v.checks[0].value)

@@ -10,7 +10,10 @@ With node volume :math:`v = h^d`:
 * kinetic energy :math:`K = \tfrac12\int |u - U_\infty|^2 dx` over the box,
 * :math:`\max|\omega|` and the Lagrangian CFL number
   :math:`\Delta t\,\|\nabla u\|_\infty` with
-  :math:`\|\nabla u\|_\infty = \max_x\max_{ij}|\partial_j u_i|`.
+  :math:`\|\nabla u\|_\infty = \max_x\max_{ij}|\partial_j u_i|`,
+* in 3-D, the divergence of the vorticity :math:`\max|\nabla\cdot\omega|/\max|\omega|` (a length to the
+  power -1; zero for an exact field, and in 2-D): what the remeshing and the stretching let drift and the
+  step's reprojection removes (``Config.reproject_every``).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ from jvortex.core.poisson import make_velocity_solver
 
 __all__ = ["make_diagnostics", "DIAGNOSTICS", "impulse", "impulse_force", "force_coefficients", "strouhal"]
 
-DIAGNOSTICS = ("circulation", "impulse", "enstrophy", "energy", "max_vorticity", "lagrangian_cfl")
+DIAGNOSTICS = ("circulation", "impulse", "enstrophy", "energy", "max_vorticity", "lagrangian_cfl", "divergence")
 
 
 def impulse(grid: Grid, omega):
@@ -45,7 +48,9 @@ def make_diagnostics(grid: Grid, velocity=None, green=None):
     By node sums with :math:`v = h^d`: circulation :math:`\sum_j\omega_j v`, impulse
     (:func:`impulse`), enstrophy :math:`\sum_j|\omega_j|^2 v`, energy
     :math:`\tfrac12\sum_j|u_j|^2 v` of the induced velocity (without :math:`U_\infty`),
-    :math:`\max|\omega|` and the Lagrangian CFL number :math:`\Delta t\max|\partial_j u_i|`.
+    :math:`\max|\omega|`, the Lagrangian CFL number :math:`\Delta t\max|\partial_j u_i|` and (3-D) the
+    vorticity's divergence :math:`\max|\nabla\cdot\omega|/\max|\omega|` (spectral on periodic grids,
+    fourth-order differences otherwise; zero in 2-D).
 
     ``velocity`` is the :class:`~jvortex.core.poisson.VelocitySolver` (built here when not given) and
     ``green`` its free-space kernel transform when passed as a traced argument. On periodic grids the
@@ -74,6 +79,16 @@ def make_diagnostics(grid: Grid, velocity=None, green=None):
             maxw = jnp.sqrt(jnp.max(jnp.sum(omega**2, axis=0)))  # sqrt outside: no 0 * inf in the gradient
         energy = 0.5 * jnp.sum(u**2) * vol
         lcfl = dt * jnp.max(jnp.abs(gu))
+        if grid.ndim == 2:
+            divergence = jnp.zeros((), omega.dtype)
+        else:
+            if grid.all_periodic:
+                wh = spectral.rfft(grid, omega)
+                div = spectral.irfft(grid, sum(spectral.derivative(grid, wh[a], a) for a in range(3)), omega.dtype)
+            else:
+                gw = grad(omega)  # (3, 3, *shape): d_j omega_i
+                div = gw[0, 0] + gw[1, 1] + gw[2, 2]
+            divergence = jnp.max(jnp.abs(div)) / jnp.maximum(jnp.max(jnp.abs(omega)), jnp.finfo(omega.dtype).tiny)
         return {
             "circulation": circ,
             "impulse": impulse(grid, omega),
@@ -81,6 +96,7 @@ def make_diagnostics(grid: Grid, velocity=None, green=None):
             "energy": energy,
             "max_vorticity": maxw,
             "lagrangian_cfl": lcfl,
+            "divergence": divergence,
         }
 
     return diagnostics

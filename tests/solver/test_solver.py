@@ -289,6 +289,11 @@ def test_diagnostics_3d_abc():
     np.testing.assert_allclose(float(d["energy"]), 0.5 * (A**2 + B**2 + C**2) * vol, rtol=SUM32)  # u = omega
     np.testing.assert_allclose(float(d["max_vorticity"]), np.max(np.sqrt(np.sum(w**2, axis=0))), rtol=4 * EPS32)
     np.testing.assert_allclose(d["impulse"].shape, (3,))
+    assert float(d["divergence"]) < 1e-5  # ABC vorticity is solenoidal
+    # a gradient field is all divergence: div grad(sin x sin y) = -2 sin x sin y, |omega| <= sqrt(2)
+    grad_field = np.stack([np.cos(x) * np.sin(y), np.sin(x) * np.cos(y), 0 * z])
+    d = jv.make_diagnostics(g)(jnp.asarray(grad_field), 0.1)
+    np.testing.assert_allclose(float(d["divergence"]), 2.0 / np.max(np.hypot(grad_field[0], grad_field[1])), rtol=1e-5)
 
 
 def test_dt_limits_periodic():

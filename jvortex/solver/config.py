@@ -131,8 +131,8 @@ class Config:
         particles take it. Without it the grid-scale modes of an unresolved flow grow without bound (the
         Taylor-Green vortex at Re 1600 blows up at t = 4-5 at 16^3-64^3, with its energy above the initial
         value; README "3-D"). No effect in 2-D or on unbounded grids.
-      reproject_every: 3-D periodic grids: every this many steps the vorticity is made solenoidal at the
-        start of the transport, :math:`\omega \leftarrow \omega - \nabla\Delta^{-1}(\nabla\cdot\omega)`
+      reproject_every: 3-D periodic grids: every this many steps the vorticity is made solenoidal in the
+        diffusion's spectral passes, :math:`\omega \leftarrow \omega - \nabla\Delta^{-1}(\nabla\cdot\omega)`
         (:func:`jvortex.core.spectral.solenoidal`): the remeshing and the stretching let
         :math:`\nabla\cdot\omega` drift, and the velocity solve ignores that part. ``0``: never. No effect in
         2-D or on unbounded grids.

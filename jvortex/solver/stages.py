@@ -248,16 +248,23 @@ def make_diffusion_stage(config: Config, ops: Operators):
 
     On periodic grids the exact factor multiplies the transform (``spectrum``, or a new one when it
     is ``None``) and the diffused transform is returned with the field; on unbounded axes explicit
-    finite differences (``spectrum`` is then ``None``).
+    finite differences (``spectrum`` is then ``None``). On 3-D periodic grids the same pass makes the
+    vorticity solenoidal, :math:`\hat\omega \leftarrow \hat\omega - k(k\cdot\hat\omega)/|k|^2`
+    (:func:`jvortex.core.spectral.solenoidal`), on the steps ``config.reproject_every`` divides: no
+    transform of its own, and both halves apply it, so the particles are born from a solenoidal field and
+    the step ends with one.
     """
     grid = config.grid
     periodic = grid.all_periodic
+    reproject = grid.ndim == 3 and periodic and config.reproject_every > 0
 
     def diffuse(state: State, params: Params, spectrum):
         half = params.nu * params.dt / 2
         if periodic:
             wh = spectral.rfft(grid, state.omega) if spectrum is None else spectrum
             wh = ops.diffusion.spectral(wh, half)
+            if reproject:
+                wh = jnp.where(state.step % config.reproject_every == 0, spectral.solenoidal(grid, wh), wh)
             dtype = state.omega.dtype if state.omega is not None else wh.real.dtype
             return dataclasses.replace(state, omega=spectral.irfft(grid, wh, dtype)), wh
         return dataclasses.replace(state, omega=ops.diffusion(state.omega, half.astype(state.omega.dtype))), None
@@ -274,8 +281,7 @@ def make_transport_stage(config: Config, ops: Operators):
     (time-consistent stages, Cottet & Koumoutsakos 2000 ch. 7), in 3-D with the stretching
     :math:`(\omega\cdot\nabla)u` (:math:`\nabla u` from :math:`\hat u` on periodic grids; the product runs at
     ``precision=HIGHEST``, never TF32 on GPUs); on 3-D periodic grids the stretching is cut to the 2/3 rule's
-    band (``config.dealias``) and the vorticity is made solenoidal before the particles are born
-    (``config.reproject_every``). The first
+    band (``config.dealias``). The first
     stage's velocity comes from ``spectrum`` when given. A stage's remesh weights are computed once
     and shared by its remesh, interpolation and overflow check. Records the first failure in
     ``state.failure`` (:mod:`jvortex.solver.errors`): a stencil overflow, or non-finite positions or
@@ -304,18 +310,8 @@ def make_transport_stage(config: Config, ops: Operators):
                 stretch = spectral.irfft(grid, spectral.rfft(grid, stretch) * mask, omega.dtype)
         return u + U.astype(omega.dtype).reshape(expand), stretch
 
-    reproject = nd == 3 and periodic and config.reproject_every > 0
-
-    def solenoidal(state: State, spectrum):
-        """The state's vorticity made solenoidal on the steps ``config.reproject_every`` divides."""
-        wh = spectral.rfft(grid, state.omega) if spectrum is None else spectrum
-        on = (state.step % config.reproject_every) == 0
-        wh = jnp.where(on, spectral.solenoidal(grid, wh), wh)
-        return dataclasses.replace(state, omega=spectral.irfft(grid, wh, state.omega.dtype)), wh
 
     def transport(state: State, params: Params, spectrum):
-        if reproject:
-            state, spectrum = solenoidal(state, spectrum)
         omega = state.omega
         dtype = omega.dtype
         dt = params.dt.astype(dtype)

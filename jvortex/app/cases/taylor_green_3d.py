@@ -93,8 +93,8 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     r"""64^3 to :math:`t = 12` (``quick``: 48^3 to :math:`t = 3`) against the DNS.
 
     Checks (full): the energy never above its initial value; the peak of :math:`-dE/dt` within 5 % of the
-    DNS's and its time within 3 % (the issue's goal at 128^3; at 64^3 the peak is 0.01284 at t = 8.2, 9 % early,
-    from saves 0.48 apart). Quick: :math:`\nu\int|\omega|^2`
+    DNS's and its time within 3 % (the issue's goal at 128^3; at 64^3 the peak is 0.01382 at t = 8.2: 7.5 % high
+    and 8.7 % early). Quick: :math:`\nu\int|\omega|^2`
     within 2 % of the DNS's :math:`-dE/dt` over the laminar phase :math:`1 \le t \le 3`. Draws
     ``<outdir>/taylor-green-3d.png``.
     """

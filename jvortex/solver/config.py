@@ -256,9 +256,14 @@ def _is_concrete(x) -> bool:
 DEFAULT_LAMBDA = 1e8
 
 
-def make_params(nu, dt, u_inf=None, *, ndim: int = 2, dtype=None, bodies=(), lam=None, gravity=None) -> Params:
+def make_params(nu, dt, u_inf=None, *, ndim: int | None = None, dtype=None, bodies=(), lam=None,
+                gravity=None) -> Params:
     r"""Build :class:`Params`, checking concrete values (traced ones are checked by the run:
     :mod:`jvortex.solver.errors`).
+
+    The dimension is ``ndim`` when given, else the length of ``u_inf`` or of ``gravity``, else 2:
+    ``make_params(nu, dt, (0, 0, 0))`` is a 3-D free stream, ``make_params(nu, dt, ndim=3)`` a 3-D flow
+    at rest.
 
     ``lam`` defaults to :data:`DEFAULT_LAMBDA` (``1e8``) when there are
     bodies: with the implicit update any :math:`\lambda\Delta t \gg 1` makes
@@ -272,6 +277,13 @@ def make_params(nu, dt, u_inf=None, *, ndim: int = 2, dtype=None, bodies=(), lam
         bodies, or a free body whose density is not finite and > 0.
     """
     dtype = dtype or jnp.result_type(float)
+    if ndim is None:
+        given = [np.shape(v)[-1] for v in (u_inf, gravity) if v is not None and np.ndim(v) >= 1]
+        ndim = given[0] if given else 2
+        if ndim not in (2, 3):
+            raise ValueError(f"u_inf={u_inf!r}, gravity={gravity!r}: a free stream or gravity has 2 or 3 components")
+    elif ndim not in (2, 3):
+        raise ValueError(f"ndim={ndim!r}: allowed values are 2 and 3")
     for name, v in (("nu", nu), ("dt", dt)):
         if _is_concrete(v):
             arr = np.asarray(v)

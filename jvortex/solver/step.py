@@ -41,7 +41,8 @@ def _check(config: Config, state: State, params: Params):
     """Static checks of a step's inputs (shapes and the presence of parameters: they hold under tracing)."""
     nd = config.ndim
     if jnp.shape(params.u_inf) != (nd,):
-        raise ValueError(f"params.u_inf.shape={jnp.shape(params.u_inf)!r}: expected ({nd},) for this grid")
+        raise ValueError(f"params.u_inf.shape={jnp.shape(params.u_inf)!r}: expected ({nd},) for this {nd}-D grid "
+                         f"(make_params(..., ndim={nd}) or a {nd}-component u_inf)")
     bodies = tuple(params.bodies)
     if bodies and params.lam is None:
         raise ValueError("params.lam is None but params.bodies is not empty: build Params with make_params(..., "

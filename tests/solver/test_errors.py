@@ -30,13 +30,29 @@ def test_make_params_rejects_bad_entry_in_batch():
 
 def test_make_params_u_inf():
     with pytest.raises(ValueError, match="u_inf"):
-        jv.make_params(0.01, 0.1, (1.0, 2.0, 3.0))
+        jv.make_params(0.01, 0.1, (1.0, 2.0, 3.0, 4.0))
+    with pytest.raises(ValueError, match="ndim=4"):
+        jv.make_params(0.01, 0.1, ndim=4)
+    with pytest.raises(ValueError, match="gravity"):
+        jv.make_params(0.01, 0.1, (1.0, 2.0, 3.0), gravity=(0.0, -1.0))
     with pytest.raises(ValueError, match="u_inf"):
         jv.make_params(0.01, 0.1, (1.0, 2.0), ndim=3)
     with pytest.raises(ValueError, match="u_inf"):
         jv.make_params(0.01, 0.1, (1.0, math.nan))
     p = jv.make_params(0.01, 0.1, ndim=3)
     np.testing.assert_array_equal(p.u_inf, np.zeros(3))
+    # the dimension from the free stream or the gravity, as a 3-D user writes it
+    p = jv.make_params(0.01, 0.1, (1.0, 0.0, 0.0))
+    assert p.u_inf.shape == (3,) and p.gravity.shape == (3,)
+    assert jv.make_params(0.01, 0.1, gravity=(0.0, 0.0, -1.0)).u_inf.shape == (3,)
+    assert jv.make_params(0.01, 0.1).u_inf.shape == (2,)
+
+
+def test_a_3d_step_with_2d_params_says_how_to_build_them():
+    g = jv.Grid((8, 8, 8), 0.0, 2 * math.pi)
+    cfg = jv.Config(g)
+    with pytest.raises(ValueError, match=r"make_params\(\.\.\., ndim=3\)"):
+        jv.make_step(cfg)(jv.init_state(cfg, np.zeros((3, 8, 8, 8))), jv.make_params(0.01, 0.1))
 
 
 def test_make_params_accepts_tracers():

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-__all__ = ["figure", "plot_vorticity", "plot_forces", "plot_trajectories", "save", "body_outlines", "bodies_now",
+__all__ = ["figure", "legend_once", "plot_vorticity", "plot_forces", "plot_trajectories", "save", "body_outlines", "bodies_now",
            "plot_run", "animate_run"]
 
 
@@ -18,6 +18,13 @@ def figure(*args, **kwargs):
     import matplotlib.pyplot as plt
 
     return plt.subplots(*args, **kwargs)
+
+
+def legend_once(ax, **kwargs):
+    """A legend with one entry per label (series plotted point by point repeat theirs)."""
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    return ax.legend(unique.values(), unique.keys(), **kwargs)
 
 
 def save(fig, path):

@@ -34,7 +34,7 @@ import numpy as np
 
 from jvortex import solver
 from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
-from jvortex.app.plotting import figure, save
+from jvortex.app.plotting import figure, legend_once, save
 from jvortex.app.runner import run_setup
 from jvortex.bodies.motions import Body, Fixed, Free, Sliding
 from jvortex.bodies.shapes import Box, Circle
@@ -140,9 +140,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     for r in rows:
         axes[0].plot(r["a_over_l"], r["lambda"], "o" if r["disc"] == "fixed" else "^",
                      color="C0" if r["disc"] == "fixed" else "C3", label=f"jvortex, {r['disc']}")
-    handles, labels = axes[0].get_legend_handles_labels()
-    uniq = dict(zip(labels, handles))
-    axes[0].legend(uniq.values(), uniq.keys(), fontsize=8)
+    legend_once(axes[0], fontsize=8)
     axes[0].set(xlabel="a / l", ylabel="lambda = F / (mu U)", title="disc midway between plane walls, Stokes flow")
     for k, kind, t, lam in curves:
         axes[1].plot(t, lam, label=f"a/l = {k:g}, {kind}")

@@ -39,7 +39,7 @@ import numpy as np
 
 from jvortex import solver
 from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
-from jvortex.app.plotting import figure, save
+from jvortex.app.plotting import figure, legend_once, save
 from jvortex.app.runner import run_setup
 from jvortex.bodies.motions import Body, Fixed, Free
 from jvortex.bodies.shapes import Circle
@@ -165,9 +165,7 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     for r in rows:
         axes[0].plot(r["phi"], r["K"], "o" if r["disc"] == "fixed" else "^", color="C0" if r["disc"] == "fixed" else "C3",
                      label=f"jvortex, {r['disc']}")
-    handles, labels = axes[0].get_legend_handles_labels()
-    uniq = dict(zip(labels, handles))
-    axes[0].legend(uniq.values(), uniq.keys(), fontsize=8)
+    legend_once(axes[0], fontsize=8)
     axes[0].set(xscale="log", yscale="log", xlabel="solid fraction phi", ylabel="K = F / (mu U)",
                 title="square array of discs in Stokes flow")
     for phi, kind, t, k in curves:

@@ -10,7 +10,17 @@ precision). Inside a test, ``jvortex.app.cases.base.x64(enabled)`` switches for 
 
 import os
 
-import jax
+# The suite is mostly compiles of small programs: without LLVM's expensive passes XLA's CPU compiles of the 3-D
+# steps are about a sixth shorter (measured 43 -> 36 s on two compile-bound tests) and the run-bound tests
+# measured take as long (79.7 against 80.0 s); the floating-point semantics are the same (no fast-math either
+# way), and a program recomputed under checkpointing still rounds as the stored one did (at LLVM's optimisation
+# level 1, which is faster still, it did not: tests/solver/test_checkpoint.py). Set before JAX's backend
+# starts; the CLI tests' subprocesses inherit it.
+_TEST_XLA_FLAGS = "--xla_llvm_disable_expensive_passes=true"
+if "xla_llvm_disable_expensive_passes" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _TEST_XLA_FLAGS).strip()
+
+import jax  # noqa: E402
 import numpy as np
 import pytest
 from hypothesis import settings

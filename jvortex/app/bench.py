@@ -985,7 +985,7 @@ def _constant_shapes(config, dtype) -> dict:
     spec = tuple(2 * n for n in grid.shape[:-1]) + (grid.shape[-1] + 1,)
     cdt = jnp.result_type(jnp.dtype(dtype), jnp.complex64)
     out = {"green": jax.ShapeDtypeStruct((grid.ndim,) + spec, cdt)}
-    if grid.ndim == 3 and config.reproject_period > 0:
+    if grid.ndim == 3 and config.reproject_period > 0 and config.reprojection == "spectral":
         out["potential"] = jax.ShapeDtypeStruct(spec, jnp.dtype(dtype))
     return out
 
@@ -1018,23 +1018,64 @@ def _memory_row(boundary: str, n: int) -> dict:
             "compile_s": time.perf_counter() - t0}
 
 
+def _rollout_memory_row(n: int, n_steps: int, checkpoint, run: bool) -> dict:
+    """XLA's buffer assignment (compile only) of ``value_and_grad`` through a checkpointed ``n_steps`` rollout of the
+    Taylor-Green vortex on the periodic ``n``-cubed box (float32, default Config, Re 1600, dt 0.04): the final mean
+    energy with respect to the viscosity and the initial vorticity's amplitude; with ``run`` also the forward and
+    gradient wall times (one call of each compiled program)."""
+    grid = Grid((n, n, n), 0.0, 2 * math.pi, "periodic")
+    cfg = solver.Config(grid)
+    x, y, z = (jnp.asarray(c, jnp.float32) for c in grid.mesh())
+    w0 = jnp.stack([-jnp.cos(x) * jnp.sin(y) * jnp.sin(z), -jnp.sin(x) * jnp.cos(y) * jnp.sin(z),
+                    2 * jnp.sin(x) * jnp.sin(y) * jnp.cos(z)])
+    sim = solver.make_simulate(cfg, n_steps, n_steps, save_fields=False, checkpoint=checkpoint, on_failure="flag")
+    velocity = make_velocity_solver(grid)
+
+    def loss(p):
+        nu, amp = p[0], p[1]
+        final, _ = sim(solver.init_state(cfg, amp * w0), solver.make_params(nu, 0.04, ndim=3))
+        return 0.5 * jnp.mean(jnp.sum(velocity(final.omega) ** 2, axis=0))
+
+    p = jnp.asarray([1 / 1600, 1.0], jnp.float32)
+    t0 = time.perf_counter()
+    fwd_c = jax.jit(loss).lower(p).compile()
+    bwd_c = jax.jit(jax.value_and_grad(loss)).lower(p).compile()
+    row = {"n": n, "steps": n_steps, "checkpoint": str(checkpoint), "forward": _memory(fwd_c),
+           "gradient": _memory(bwd_c), "compile_s": time.perf_counter() - t0}
+    row["gradient_bytes_per_node"] = row["gradient"].get("total_mib", float("nan")) * 2**20 / n**3
+    if run:
+        for name, fn in (("forward", fwd_c), ("gradient", bwd_c)):  # compiled already: one timed call each
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(fn(p))
+            row[f"{name}_s"] = time.perf_counter() - t0
+        value, grad = out
+        row["value"], row["grad"] = float(value), [float(g) for g in grad]
+        row["gradient_over_forward"] = row["gradient_s"] / row["forward_s"]
+    return row
+
+
 def memory_cost(quick: bool = False) -> dict:
     """Memory of a 3-D step from XLA's buffer assignment (``memory_analysis()`` of the compiled program: arguments,
     outputs and temporaries; compile only, nothing runs), periodic and unbounded, and of the gradient of one step."""
     cases = ([("periodic", 32), ("unbounded", 24)] if quick else
              [("periodic", 64), ("periodic", 128), ("periodic", 256), ("unbounded", 64), ("unbounded", 128)])
     rows = [_memory_row(b, n) for b, n in cases]
+    rollouts = [_rollout_memory_row(n, steps, c, run) for n, steps, c, run in
+                ([(16, 8, 1, True)] if quick else [(64, 200, 1, True), (64, 200, "nested", False)])]
     goals = {}
     for r in rows:
         if (r["boundary"], r["n"]) in (("periodic", 256), ("unbounded", 128)):
             goals[f"{r['boundary']} {r['n']}^3 step under 4 GiB"] = r["step_mib"] * 2**20 < MEMORY_GOAL_BYTES
     return {
-        "name": "memory", "device": _device(), "rows": rows, "goals": goals,
+        "name": "memory", "device": _device(), "rows": rows, "rollouts": rollouts, "goals": goals,
         "notes": ("Default 3-D Config (dimension-split transport, M4', float32), the Taylor-Green box; step_*: one "
                   "jitted make_step (state, parameters and the free-space constants as arguments); grad_step_*: "
                   "jax.value_and_grad of sum(omega^2) after one step with respect to the initial vorticity; "
                   "*_mib = temp + argument + output buffers (XLA memory_analysis), bytes per node = that / n^3. "
-                  "Goals: a 256^3 periodic step and a 128^3 unbounded step under 4 GiB."),
+                  "Goals: a 256^3 periodic step and a 128^3 unbounded step under 4 GiB. rollouts: value_and_grad of "
+                  "the final mean energy through a checkpointed Taylor-Green rollout (make_simulate checkpoint=1 or "
+                  "'nested') with respect to (nu, amplitude), its buffers and (checkpoint=1, and the quick run) its wall times: "
+                  "one call of each compiled program."),
     }
 
 

@@ -200,7 +200,7 @@ def _cmd_bench(args):
         print(json.dumps(res, indent=2, default=float))
     else:
         print(f"== {res.get('name', args.name)}")
-        for row in res.get("rows", []):
+        for row in res.get("rows", []) + res.get("rollouts", []):
             print("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
         if res.get("notes"):
             print("  " + str(res["notes"]))

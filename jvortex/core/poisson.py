@@ -64,7 +64,8 @@ the solver, not here.
   the sampled kernel has a kink at the wrap), so one transform of :math:`\omega` (doubled along the
   free axes only), a few products and one inverse give :math:`u`. The error is
   :math:`O(\varepsilon^{2m})` as in free space; ``order`` and ``sigma`` as there. The 3-D
-  reprojection (:meth:`VelocitySolver.solenoidal_part`) is not available on mixed grids.
+  reprojections (:meth:`VelocitySolver.solenoidal_part`, :mod:`jvortex.core.reprojection`) are not available on
+  mixed grids.
 
 **Constants.** Periodic wavenumbers are generated in the traced program
 (:mod:`jvortex.core.spectral`). The free-space (and mixed) kernel's transform is computed once per grid in
@@ -162,7 +163,9 @@ class VelocitySolver:
         :math:`\widehat{\nabla\varphi} = k(k\cdot\hat\omega)\hat G`. The velocity's own regularised kernel
         would remove only the smoothed divergence (a Gaussian gradient field 4 h wide keeps 27 % of
         itself); this one removes it to the box's truncation. Inside the box only: the solenoidal part of a
-        compact field reaches beyond it.
+        compact field reaches beyond it, and the box crops it (the step's default free-space reprojection is
+        :func:`jvortex.core.reprojection.box_solenoidal`, which keeps the total vorticity and the impulse;
+        ``Config(reprojection="spectral")`` selects this one).
 
         Not available on mixed periodic/unbounded grids (its band-limited Green's function per periodic mode is
         not implemented): a ``ValueError``.

@@ -39,6 +39,8 @@ __all__ = ["Config", "Stages", "Params", "make_params", "with_dimension", "Opera
 
 MEAN_FLOWS = ("fixed", "momentum")
 ADVECTIONS = ("auto", "tensor", "split")
+#: the free-space 3-D reprojections (:attr:`Config.reprojection`)
+REPROJECTIONS = ("box", "spectral")
 
 #: the stages of a step, in the order :func:`jvortex.solver.step.make_step` runs them
 STAGE_NAMES = ("body_fields", "collisions", "free_bodies", "penalization", "diffusion", "transport", "forcing",
@@ -143,8 +145,9 @@ class Config:
         :math:`\kappa_{ij} = c\,v_{ij}^2` (:func:`jvortex.bodies.collisions.level_set_collisions`).
       stretching: 3-D: the form of the stretching term (:mod:`jvortex.core.stretching`): ``"classical"``
         :math:`(\omega\cdot\nabla)u`, ``"transpose"`` :math:`(\nabla u)^T\omega` or ``"conservative"``
-        :math:`\nabla\cdot(\omega\otimes u)`. With the reprojection every step (the default) the three conserve
-        alike on the cases measured (a free-space Gaussian ring, a/R 0.2, Re_Gamma 1000, 40 x 40 x 48, 200 steps:
+        :math:`\nabla\cdot(\omega\otimes u)`. With the reprojection every step (the default; measured with
+        ``reprojection="spectral"``) the three conserve alike on the cases measured (a free-space Gaussian ring,
+        a/R 0.2, Re_Gamma 1000, 40 x 40 x 48, 200 steps:
         impulse within 5.6e-5 / 1.5e-4 / 5.5e-5 (classical / transpose / conservative) and total vorticity within
         9e-9 / 8e-9 / 5e-8 of max|omega| x volume; the Taylor-Green vortex at 32^3: nu
         int|omega|^2 within 4.43 % of the DNS to t = 3 for all three). Without it only the conservative and
@@ -160,9 +163,19 @@ class Config:
         let :math:`\nabla\cdot\omega` drift, and the velocity solve ignores that part. Periodic grids: in the
         diffusion's spectral passes (:func:`jvortex.core.spectral.solenoidal`, no transform of its own); free
         space: with the first velocity solve of the step, through the same zero-padded transform and a
-        band-limited Green's function (:meth:`jvortex.core.poisson.VelocitySolver.solenoidal_part`). ``0``:
-        never; ``None`` (default): ``1`` where the grid has a reprojection, ``0`` on mixed periodic/unbounded 3-D
+        band-limited Green's function (:meth:`jvortex.core.poisson.VelocitySolver.solenoidal_part`) or in the box
+        (``reprojection``). ``0``: never; ``None`` (default): ``1`` where the grid has a reprojection, ``0`` on mixed periodic/unbounded 3-D
         grids, which have none yet (an explicit ``reproject_every > 0`` there is refused). No effect in 2-D.
+      reprojection: unbounded 3-D grids, the reprojection's form. ``"box"`` (default,
+        :func:`jvortex.core.reprojection.box_solenoidal`): the potential zero on the box's outer node layer,
+        central differences in conservation form, so the node sum of the vorticity and the linear impulse are kept
+        to round-off and the faces do not feed the correction back; second order. ``"spectral"``: the whole-space
+        projection with a band-limited Green's function (:meth:`jvortex.core.poisson.VelocitySolver.solenoidal_part`),
+        which removes a resolved gradient field to round-off but spreads its correction to the faces, where
+        cropping feeds it back: on a Gaussian ring (a/R 0.2, a/h 2, float64, inviscid, 500 steps of 0.01, a box
+        4 cores + 0.2 wide) the vorticity on the faces grew to 38 % of the peak, the total vorticity drifted
+        5.3e-6 of max|omega| x volume and the impulse 4.7e-3; with ``"box"``: 0.6 %, 7.5e-8 and 1.9e-4 (what is
+        left is vorticity leaving through the faces; README "3-D").
       stages: :class:`Stages`, builders that replace stages of the step (default: none replaced).
     """
 
@@ -185,6 +198,7 @@ class Config:
     stretching: str = "classical"
     dealias: bool = True
     reproject_every: int | None = None
+    reprojection: str = "box"
     stages: Stages = Stages()
 
     def __post_init__(self):
@@ -241,6 +255,8 @@ class Config:
             raise ValueError(f"reproject_every={self.reproject_every!r}: the free-space reprojection is not implemented "
                              f"on mixed periodic/unbounded 3-D grids (grid.boundary={self.grid.boundary!r}); pass "
                              "reproject_every=0")
+        if self.reprojection not in REPROJECTIONS:
+            raise ValueError(f"reprojection={self.reprojection!r}: allowed values are {REPROJECTIONS}")
         if not isinstance(self.stages, Stages):
             raise ValueError(f"stages={self.stages!r}: expected a jvortex.Stages")
 
@@ -468,7 +484,7 @@ def operators(config: Config) -> Operators:
 def constants(config: Config, dtype) -> dict:
     """The large constants of ``config``'s step in ``dtype`` (cached per dtype): ``{"green": ...}``, the
     free-space kernel transform, on unbounded grids, and ``"potential"``, the reprojection's Green's function
-    transform, on unbounded 3-D grids that reproject; ``{}`` on periodic grids, whose wavenumbers are
+    transform, on unbounded 3-D grids that reproject with ``reprojection="spectral"``; ``{}`` on periodic grids, whose wavenumbers are
     generated in the program. Pass them into a compiled step (:func:`make_operators`) instead of
     letting the trace bake them in."""
     velocity = operators(config).velocity
@@ -476,6 +492,6 @@ def constants(config: Config, dtype) -> dict:
     green = velocity.constants(dtype)
     if green is not None:
         out["green"] = green
-    if config.ndim == 3 and config.grid.all_unbounded and config.reproject_period > 0:
+    if config.ndim == 3 and config.grid.all_unbounded and config.reproject_period > 0 and config.reprojection == "spectral":
         out["potential"] = velocity.potential_constants(dtype)
     return out

@@ -51,7 +51,7 @@ from jvortex.bodies.levelset import heaviside
 from jvortex.bodies.motions import is_free
 from jvortex.bodies.motions import poses as motion_poses
 from jvortex.bodies.outflow import damping_factor
-from jvortex.core import spectral, split, stretching
+from jvortex.core import reprojection, spectral, split, stretching
 from jvortex.core.diagnostics import impulse
 from jvortex.core.grid import node_coordinates
 from jvortex.core.pytrees import pytree_dataclass
@@ -284,7 +284,7 @@ def make_transport_stage(config: Config, ops: Operators):
     ``config.stretching`` (:mod:`jvortex.core.stretching`; :math:`\nabla u` from :math:`\hat u` on periodic
     grids; the products run at ``precision=HIGHEST``, never TF32 on GPUs); on 3-D periodic grids the stretching
     is cut to the 2/3 rule's band (``config.dealias``); in free space the first stage makes the vorticity
-    solenoidal (``config.reproject_every``).
+    solenoidal (``config.reproject_every``, in the form ``config.reprojection``).
 
     Dimension-split form (:mod:`jvortex.core.split`): the velocity at :math:`t + \Delta t/2` from an Eulerian
     predictor :math:`\omega - \tfrac{\Delta t}{2}(u\cdot\nabla)\omega` (+ the stretching) on the nodes, then
@@ -324,6 +324,13 @@ def make_transport_stage(config: Config, ops: Operators):
             out = spectral.irfft(grid, spectral.rfft(grid, out) * spectral.two_thirds_mask(grid, dtype), dtype)
         return out
 
+    def _reprojected(omega):
+        """``(u, omega_s)``: the solenoidal part of ``omega`` in free space (``config.reprojection``) and its velocity."""
+        if config.reprojection == "spectral":
+            return ops.velocity.solenoidal_part(omega, ops.green, ops.potential)
+        omega = reprojection.box_solenoidal(grid, omega)
+        return ops.solve(omega), omega
+
     def velocity_and_stretch(omega, U, wh=None, step=None):
         """``(u, stretch)`` of ``omega``; with ``step`` (the first stage, unbounded 3-D), also ``omega`` made
         solenoidal on the steps ``config.reproject_every`` divides, ``(u, stretch, omega)``."""
@@ -333,9 +340,8 @@ def make_transport_stage(config: Config, ops: Operators):
             uh = ops.velocity.transform(wh)
             u = spectral.irfft(grid, uh, dtype)
         elif step is not None and reproject:
-            u, omega = jax.lax.cond(step % config.reproject_period == 0,
-                                    lambda w: ops.velocity.solenoidal_part(w, ops.green, ops.potential),
-                                    lambda w: (ops.solve(w), w), omega)
+            u, omega = jax.lax.cond(step % config.reproject_period == 0, _reprojected, lambda w: (ops.solve(w), w),
+                                    omega)
         else:
             u = ops.solve(omega)
         stretch = None

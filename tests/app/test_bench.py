@@ -8,14 +8,27 @@ from jvortex.app import bench
 from jvortex.core.grid import Grid
 
 
-@pytest.mark.parametrize("shape", [(12, 10, 8), (16, 12)])
-def test_memory_bench_constant_shapes_are_the_solver_constants(shape):
-    """The compile-only memory bench stands in shapes for the free-space constants: they are the real ones."""
+@pytest.mark.parametrize("shape, reprojection", [((12, 10, 8), "box"), ((12, 10, 8), "spectral"), ((16, 12), "box")])
+def test_memory_bench_constant_shapes_are_the_solver_constants(shape, reprojection):
+    """The compile-only memory bench stands in shapes for the free-space constants: they are the real ones (the
+    spectral reprojection's Green's function among them; the box reprojection has none)."""
     upper = [-1.0 + 2.0 * n / shape[0] for n in shape]
-    cfg = solver.Config(Grid(shape, -1.0, upper, "unbounded"))
+    cfg = solver.Config(Grid(shape, -1.0, upper, "unbounded"), reprojection=reprojection)
     real = solver.constants(cfg, jnp.float32)
     fake = bench._constant_shapes(cfg, jnp.float32)
     assert sorted(real) == sorted(fake)
     for k in real:
         assert (tuple(real[k].shape), real[k].dtype) == (fake[k].shape, fake[k].dtype), k
+    assert ("potential" in real) == (len(shape) == 3 and reprojection == "spectral")
     assert bench._constant_shapes(solver.Config(Grid(shape, -1.0, upper)), jnp.float32) == {}
+
+
+@pytest.mark.slow  # a compile of a 3-D rollout's gradient (20 s) for a benchmark's own code
+def test_rollout_memory_row_runs_and_differentiates():
+    """The memory bench's checkpointed-rollout row (8^3, 3 steps): buffers from XLA, a finite gradient that the
+    viscosity lowers the final energy, wall times of both programs."""
+    row = bench._rollout_memory_row(8, 3, 1, True)
+    assert row["gradient"]["total_mib"] > row["forward"]["total_mib"] > 0
+    d_nu, d_amp = row["grad"]
+    assert d_nu < 0 < d_amp  # more viscosity, less energy; a larger amplitude, more
+    assert row["gradient_s"] > 0 and row["forward_s"] > 0

@@ -125,6 +125,7 @@ def test_xdmf_names_only_readable_datasets(dkt_run):
     assert seen == 3 * len(grids)
 
 
+@pytest.mark.slow  # test_kill_9_and_resume checks the same equality through the command line by default
 def test_resume_is_bit_for_bit(tmp_path):
     """Stop after 2 of 4 chunks, resume from the file: the same file as one uninterrupted run."""
     resolved, s = _dkt()

@@ -29,7 +29,7 @@ def _check(name, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["taylor-green", "lamb-oseen", "conservation", "ellipse-perimeter",
-                                  "cylinder-impulsive", "cylinder-steady", "cylinder-wake", "settling-disk", "dkt",
+                                  "cylinder-impulsive", "cylinder-wake", "settling-disk", "dkt",
                                   "free-disk-shear", "stokes-array", "faxen-channel", "taylor-green-3d",
                                   "abc-flow", "vortex-ring"])
 def test_quick_validation(name, tmp_path):
@@ -37,7 +37,7 @@ def test_quick_validation(name, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["convergence", "transport", "decaying-turbulence"])
+@pytest.mark.parametrize("name", ["convergence", "transport", "decaying-turbulence", "cylinder-steady"])
 def test_quick_validation_slow(name, tmp_path):
     _check(name, tmp_path)
 

@@ -273,6 +273,7 @@ def test_gradient_of_settling_distance_wrt_density(free_body_setting):
     assert g == pytest.approx(fd, rel=1e-5)
 
 
+@pytest.mark.slow  # test_gradient_of_settling_distance_wrt_density differentiates a free body by default
 @pytest.mark.x64
 def test_gradient_through_the_splitting_correction_wrt_viscosity():
     """The mask's support moves with sqrt(nu dt) (jvortex.bodies.fields.splitting_slip): d(distance fallen)/d(nu)

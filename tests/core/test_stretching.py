@@ -50,7 +50,7 @@ def test_the_forms_agree_on_a_solenoidal_field():
         assert np.abs(_one_step(g, w, form) - ref).max() < 1e-5 * np.abs(w).max(), form
 
 
-def test_the_classical_form_alone_changes_the_total_vorticity_of_a_non_solenoidal_field():
+def _total_vorticity_check(slow):
     """omega = Taylor-Green + grad(g), g = sin x cos y cos z, not reprojected: the classical form changes
     int omega by -dt int u (div omega) (measured 9.4e-3 of max|omega| x the box in one step); the conservative
     form, a divergence on the grid, keeps it to round-off (3e-9 with the 3-D default, the dimension-split step,
@@ -68,9 +68,21 @@ def test_the_classical_form_alone_changes_the_total_vorticity_of_a_non_solenoida
 
     assert total(w) < 1e-12
     assert total(_one_step(g, w, "conservative", reproject_every=0)) < 1e-7
-    assert total(_one_step(g, w, "transpose", reproject_every=0)) < 1e-7
-    assert total(_one_step(g, w, "conservative", reproject_every=0, advection="tensor")) < 1e-5
     assert total(_one_step(g, w, "classical", reproject_every=0)) > 1e-3
+    if slow:
+        assert total(_one_step(g, w, "transpose", reproject_every=0)) < 1e-7
+        assert total(_one_step(g, w, "conservative", reproject_every=0, advection="tensor")) < 1e-5
+
+
+def test_the_classical_form_alone_changes_the_total_vorticity_of_a_non_solenoidal_field():
+    """The split step, classical against conservative (the rest under ``-m slow``)."""
+    _total_vorticity_check(slow=False)
+
+
+@pytest.mark.slow
+def test_the_transpose_form_and_the_tensor_step_keep_the_total_vorticity_of_a_non_solenoidal_field():
+    """The transpose form with the split step, the conservative form with the tensor RK2 step."""
+    _total_vorticity_check(slow=True)
 
 
 def test_unknown_form_is_refused():

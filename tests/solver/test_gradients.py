@@ -147,8 +147,8 @@ def scene_a():
     return jax.jit(f), jax.jit(lambda p, d: jax.jvp(f, (p,), (d,))), theta, directions, steps
 
 
-SCENE_A = ["oscillation amplitude", "oscillation frequency", "ellipse a", "ellipse b", "ellipse angle",
-           "fourier coefficients", "naca thickness", "lam", "nu", "u_inf", "initial vorticity"]
+SCENE_A = [pytest.param("oscillation amplitude", marks=pytest.mark.slow),  # "oscillation frequency" runs by default
+           "oscillation frequency", "ellipse a", "ellipse b", "ellipse angle", "fourier coefficients", "naca thickness", "lam", "nu", "u_inf", "initial vorticity"]
 
 
 @pytest.mark.parametrize("name", SCENE_A)

@@ -193,18 +193,21 @@ def test_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, rem
     assert (left < 1e-5) if removed else (left > 0.99), left
 
 
-@pytest.mark.parametrize("every, step, removed", [(1, 0, True), (2, 1, False), (0, 0, False)])
-def test_unbounded_3d_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, removed):
-    """In free space the step makes the vorticity solenoidal with the unbounded solver
-    (:meth:`~jvortex.core.poisson.VelocitySolver.solenoidal_part`) on the steps ``reproject_every`` divides: a
-    Gaussian gradient field 3 h wide (no velocity) is removed to round-off (measured 2e-7 of itself at 24^3)."""
+@pytest.mark.parametrize("every, step, removed, form", [
+    (1, 0, True, "box"), (2, 1, False, "box"), (0, 0, False, "box"),
+    pytest.param(1, 0, True, "spectral", marks=pytest.mark.slow)])  # test_poisson checks solenoidal_part by default
+def test_unbounded_3d_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, removed, form):
+    """In free space the step makes the vorticity solenoidal on the steps ``reproject_every`` divides: a Gaussian
+    gradient field 3 h wide (no velocity) is removed to O(h^2) by the box reprojection (the default,
+    :func:`~jvortex.core.reprojection.box_solenoidal`; measured 2.4e-2 of itself at 24^3) and to round-off by the
+    spectral one (:meth:`~jvortex.core.poisson.VelocitySolver.solenoidal_part`; 2e-7)."""
     g = jv.Grid((24, 24, 24), -1.0, 1.0, "unbounded")
     x, y, z = g.mesh()
     s = 0.25  # 3 h: its tail at the box edge is exp(-16)
     e = np.exp(-(x**2 + y**2 + z**2) / s**2)
     w0 = np.stack([-2 * x / s**2 * e, -2 * y / s**2 * e, -2 * z / s**2 * e]).astype(np.float32)
-    config = jv.Config(g, reproject_every=every)
+    config = jv.Config(g, reproject_every=every, reprojection=form)
     state = dataclasses.replace(jv.init_state(config, jnp.asarray(w0)), step=jnp.asarray(step, jnp.int32))
     out = jv.make_step(config)(state, jv.make_params(1e-9, 0.01, ndim=3))
     left = float(jnp.max(jnp.abs(out.omega))) / np.abs(w0).max()
-    assert (left < 1e-5) if removed else (left > 0.99), left
+    assert (left < (0.05 if form == "box" else 1e-5)) if removed else (left > 0.99), left

@@ -1,0 +1,124 @@
+r"""The free-space reprojection of a 3-D vorticity field in its box, conserving total vorticity and impulse.
+
+Remeshing and stretching let :math:`\nabla\cdot\omega` drift from zero; the reprojection replaces
+:math:`\omega` by :math:`\omega - \nabla\varphi` with :math:`\Delta\varphi = \nabla\cdot\omega`. In free space the
+exact (whole-space) solenoidal part of a compact field is not compact: its gradient correction decays like a
+multipole and reaches the box's faces, where the box crops it. Cropped, the field has a divergence sheet on
+the faces, which the next reprojection sees and corrects again: on a Gaussian ring (a/R 0.2, a/h 2, float64,
+inviscid, 500 steps of 0.01) the vorticity on the faces grew threefold every 100 steps to 38 % of the peak
+with the free-space (band-limited) projection, and the projection changed the total vorticity
+:math:`\int\omega` (zero for a compact solenoidal field) and the linear impulse
+:math:`\tfrac12\int x\times\omega` it should keep.
+
+This projection works in the box, with the potential zero on its outermost node layer and beyond
+(homogeneous Dirichlet), and with second-order central differences in conservation form:
+
+.. math::
+   (G\varphi)_j = \frac{\varphi_{j+1} - \varphi_{j-1}}{2h}\ \text{on every node},\qquad
+   (D\omega)_j = \frac{\omega_{j+1} - \omega_{j-1}}{2h}\ \text{on the interior nodes},\qquad
+   D G\varphi = D\omega,\qquad \omega_s = \omega - G\varphi
+
+(per axis; :math:`D = -G^T`). Then, exactly in the discrete sums (to round-off):
+
+* :math:`D\omega_s = 0` on the interior nodes (the discrete solenoidal part, idempotent);
+* :math:`\sum_j (G\varphi)_j = 0` along every grid line (it telescopes to the four zero values of
+  :math:`\varphi` at and beyond the ends), so the node sum :math:`\sum\omega` is unchanged;
+* :math:`\sum x\times G\varphi = 0` (each component is a sum along lines of :math:`G\varphi` weighted by a
+  coordinate constant on those lines), so the linear impulse is unchanged.
+
+:math:`DG` is the wide Laplacian :math:`(\varphi_{j+2} - 2\varphi_j + \varphi_{j-2})/4h^2` per axis, which
+splits the interior nodes of each axis into two interleaved chains (odd and even nodes), each a Dirichlet
+three-point Laplacian of spacing :math:`2h` diagonalised by the type-I discrete sine transform (eigenvalues
+:math:`-\sin^2(\pi k/2(m+1))/h^2`, :math:`k = 1..m`); the 3-D solve is eight such tensor-product blocks, each
+transform an FFT of the odd extension. Cost: one scalar forward and one inverse FFT of about the doubled box.
+
+The price of the conservation is the order: a field sampled from a smooth gradient :math:`\nabla g` is removed
+to :math:`O(h^2)`, not to round-off as a spectral projection would, and a resolved solenoidal field is changed
+at :math:`O(h^2)` (the Gaussian ring's speed against Saffman's formula stayed at -0.64 % at a/R 0.1, a/h 3, and
+moved from -0.29 % to -0.28 % at a/R 0.2, a/h 2). The central differences do not see the grid's checkerboard
+(Nyquist) modes; the remesh kernels damp those. On the 500-step ring above (``benchmarks/ring_conservation.py``)
+the vorticity on the faces stayed below 0.6 % of the peak, the node sum within 7.5e-8 of max|omega| x volume
+and the impulse within 1.9e-4 (spectral: 38 %, 5.3e-6, 4.7e-3); what is left is vorticity crossing the faces
+and the classical stretching.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jvortex.core.grid import Grid
+
+__all__ = ["box_solenoidal", "box_divergence"]
+
+
+def _check(grid: Grid, omega):
+    if grid.ndim != 3 or not grid.all_unbounded:
+        raise ValueError(f"grid={grid!r}: the box reprojection is for unbounded 3-D grids")
+    if tuple(omega.shape) != (3,) + grid.shape:
+        raise ValueError(f"omega.shape={tuple(omega.shape)!r}: expected {(3,) + grid.shape!r} for this grid")
+    if min(grid.shape) < 5:
+        raise ValueError(f"grid.shape={grid.shape!r}: the box reprojection needs at least 5 nodes per axis")
+
+
+def _shifted(f, axis: int, lo: int, hi: int):
+    """``f`` sliced to ``[lo, n - hi)`` along ``axis`` and to the interior ``[1, n - 1)`` along the others."""
+    idx = [slice(1, -1)] * 3
+    idx[axis] = slice(lo, f.shape[axis] - hi)
+    return f[tuple(idx)]
+
+
+def box_divergence(grid: Grid, omega):
+    r"""The central divergence :math:`D\omega = \sum_a(\omega_{a,j+1} - \omega_{a,j-1})/2h_a` on the interior
+    nodes, shape ``tuple(n - 2 for n in grid.shape)`` (module docstring)."""
+    _check(grid, omega)
+    return sum((_shifted(omega[a], a, 2, 0) - _shifted(omega[a], a, 0, 2)) / (2 * grid.spacing[a]) for a in range(3))
+
+
+def _dst1(x, axis: int):
+    r"""Twice the type-I discrete sine transform along ``axis``, :math:`2\sum_{j=0}^{m-1} x_j\sin(\pi(j+1)(k+1)/(m+1))`,
+    by the real FFT of the odd extension of period :math:`2(m+1)` (its own inverse up to :math:`1/2(m+1)`)."""
+    x = jnp.moveaxis(x, axis, -1)
+    m = x.shape[-1]
+    zero = jnp.zeros(x.shape[:-1] + (1,), x.dtype)
+    odd = jnp.concatenate([zero, x, zero, -x[..., ::-1]], axis=-1)
+    out = -jnp.fft.rfft(odd, axis=-1).imag[..., 1:m + 1]
+    return jnp.moveaxis(out.astype(x.dtype), -1, axis)
+
+
+def _chain_eigenvalues(m: int, h: float) -> np.ndarray:
+    """The eigenvalues of the Dirichlet three-point Laplacian of spacing 2h on a chain of ``m`` nodes."""
+    return -np.sin(np.pi * np.arange(1, m + 1) / (2 * (m + 1))) ** 2 / h**2
+
+
+def _solve_wide_laplacian(grid: Grid, rhs):
+    r""":math:`\varphi` on the interior nodes with :math:`\sum_a W_a\varphi = ` ``rhs``, :math:`W_a` the wide
+    Dirichlet Laplacian along axis :math:`a` (module docstring): per axis the odd and even chains, each by
+    the sine transform."""
+    blocks = [(rhs, ())]  # (sub-array, ((axis, start, m), ...))
+    for a in range(3):
+        blocks = [(_dst1(jax.lax.slice_in_dim(arr, s, arr.shape[a], 2, axis=a), a), chains + ((a, s),))
+                  for arr, chains in blocks for s in (0, 1)]
+    phi = jnp.zeros(rhs.shape, rhs.dtype)
+    for arr, chains in blocks:
+        den = 0.0  # broadcast in the program from three 1-D constants (never a constant of the grid's size)
+        for a, _ in chains:
+            shape = [1, 1, 1]
+            shape[a] = arr.shape[a]
+            den = den + jnp.asarray(_chain_eigenvalues(arr.shape[a], grid.spacing[a]).reshape(shape), arr.dtype)
+        arr = arr / den
+        for a, _ in chains:
+            arr = _dst1(arr, a) * (1.0 / (2 * (arr.shape[a] + 1)))
+        phi = phi.at[tuple(slice(s, None, 2) for _, s in chains)].set(arr)
+    return phi
+
+
+def box_solenoidal(grid: Grid, omega):
+    r"""The solenoidal part of ``omega`` ``(3, *grid.shape)`` in the box, :math:`\omega - G\varphi` with
+    :math:`DG\varphi = D\omega` and :math:`\varphi = 0` on the outermost node layer (module docstring): the
+    central divergence :func:`box_divergence` of the result is zero to round-off, and its node sum and linear
+    impulse equal those of ``omega`` to round-off. Linear; safe inside ``jit``/``grad``/``vmap``."""
+    phi = jnp.pad(_solve_wide_laplacian(grid, box_divergence(grid, omega)), 2)  # zero layer + one ghost layer
+    grad = jnp.stack([(_shifted(phi, a, 2, 0) - _shifted(phi, a, 0, 2)) / (2 * grid.spacing[a]) for a in range(3)])
+    return omega - grad

@@ -27,13 +27,15 @@ from __future__ import annotations
 
 import math
 import os
+import time
 
 import jax.numpy as jnp
 import numpy as np
 
 from jvortex import solver
-from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for
+from jvortex.app.cases.base import Case, Check, Setup, Validation, steps_for, x64
 from jvortex.app.plotting import figure, isosurface, save
+from jvortex.core.diagnostics import impulse
 from jvortex.core.grid import Grid
 
 CITATION = ("P. G. Saffman (1970), Stud. Appl. Math. 49, 371-380 (ring speed); L. E. Fraenkel (1972), J. Fluid Mech. "
@@ -122,9 +124,58 @@ def draw_isosurface(grid: Grid, omega, t: float, path: str) -> str:
                       figsize=(6.0, 4.6))
 
 
+#: the conservation run (the issue's check): a/R, a/h, step, steps; tolerances on the node sum of omega over
+#: max|omega| x the box's volume and on the impulse's relative change
+CONSERVATION = {"core": 0.2, "h_per_core": 2.0, "dt": 0.01, "n_steps": 500}
+CONSERVATION_TOL = {"total_vorticity": 1e-10, "impulse_change": 1e-6}
+
+
+def conservation_box(core: float, h_per_core: float, t_end: float) -> Grid:
+    """The conservation run's box: 4 cores + 0.2 beyond the core on every side, 0.2 more along the axis, and 0.3 per
+    unit time of travel above."""
+    h = core / h_per_core
+    m = 4 * core + 0.2
+    lo = (-(RADIUS + m), -(RADIUS + m), -m - 0.2)
+    up = (RADIUS + m, RADIUS + m, m + 0.2 + 0.3 * t_end)
+    n = tuple(int(math.ceil((u - low) / h)) for low, u in zip(lo, up))
+    return Grid(n, lo, tuple(low + k * h for low, k in zip(lo, n)), "unbounded")
+
+
+def conservation_history(reprojection: str = "box", every: int = 50, **kw) -> dict:
+    r"""The inviscid ring in float64 (:data:`CONSERVATION`, overridden by ``kw``; :math:`
+u = 10^{-12}`, the default
+    3-D step with ``poisson_sigma = 1`` and ``Config(reprojection=reprojection)``): every ``every`` steps the node sum
+    of :math:`\omega` over :math:`\max|\omega|` times the box's volume (largest component), the impulse's change
+    relative to its start, the largest :math:`|\omega|` on the box's faces and the peak, both over the initial
+    peak. Runs under ``x64(True)``."""
+    p = dict(CONSERVATION, **kw)
+    with x64(True):
+        grid = conservation_box(p["core"], p["h_per_core"], p["n_steps"] * p["dt"])
+        config = solver.Config(grid, poisson_sigma=1.0, reprojection=reprojection)
+        omega = jnp.asarray(ring_vorticity(grid, p["core"]), jnp.float64)
+        t0 = time.perf_counter()
+        _, traj = solver.simulate(config, solver.init_state(config, omega), solver.make_params(1e-12, p["dt"], ndim=3),
+                                  p["n_steps"], every, on_failure="flag")
+        fields = np.asarray(traj.omega)
+        wall = time.perf_counter() - t0
+        peak, volume = float(jnp.abs(omega).max()), math.prod(grid.length)
+        I0 = np.asarray(impulse(grid, omega))
+        rows = []
+        for k, w in enumerate(fields):
+            rows.append({"step": (k + 1) * every,
+                         "total_vorticity": float(np.abs(w.sum(axis=(1, 2, 3))).max() * grid.cell_volume / (peak * volume)),
+                         "impulse_change": float(np.abs(np.asarray(impulse(grid, jnp.asarray(w))) - I0).max()
+                                                 / np.abs(I0).max()),
+                         "faces": float(max(np.abs(np.take(w, [0, -1], axis=a)).max() for a in (1, 2, 3)) / peak),
+                         "peak": float(np.abs(w).max() / peak)})
+    return {"reprojection": reprojection, "grid": list(grid.shape), "wall_s": wall, **p, "rows": rows}
+
+
 def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     r"""The ring at :math:`\sigma_0/R = 0.1` (h = a/3, to t = 1.5; ``quick``: 0.2, h = a/2, to t = 2): the mean of
-    :math:`U/U_\text{Saffman} - 1` over the second half within 2 % (quick: 3 %). Draws ``<outdir>/vortex-ring.png``
+    :math:`U/U_\text{Saffman} - 1` over the second half within 2 % (quick: 3 %); the full run also checks
+    :func:`conservation_history` against :data:`CONSERVATION_TOL` (the issue's 1e-10 and 1e-6; measured 7.5e-8 and
+    1.9e-4: FAIL, README "3-D"). Draws ``<outdir>/vortex-ring.png``
     and ``vortex-ring-isosurface.png`` (:func:`draw_isosurface`)."""
     p = CASE.params(QUICK if quick else FULL)
     s = setup(p)
@@ -152,7 +203,16 @@ def validate(quick: bool = False, outdir: str = "validation") -> Validation:
     axes[1].set(xlabel="x", ylabel="z", title=f"|ω| in the plane y = {y[0, j, 0]:.2f} at t = {t[-1]:g}", aspect="equal")
     fig_path = save(fig, os.path.join(outdir, "vortex-ring.png"))
     draw_isosurface(grid, w, float(t[-1]), os.path.join(outdir, "vortex-ring-isosurface.png"))
-    return Validation("vortex-ring", CITATION, checks, fig_path, [row])
+    table = [row]
+    if not quick:  # the issue's conservation check: float64, inviscid, 500 steps
+        cons = conservation_history()
+        worst = {k: max(r[k] for r in cons["rows"]) for k in CONSERVATION_TOL}
+        for k, tol in CONSERVATION_TOL.items():
+            checks.append(Check(f"inviscid float64 ring, a/R {cons['core']:g}, a/h {cons['h_per_core']:g}, "
+                                f"{cons['n_steps']} steps of {cons['dt']:g}: largest {k.replace('_', ' ')}",
+                                worst[k], 0.0, f"<= {tol:g}", worst[k] <= tol))
+        table.append({"conservation": cons})
+    return Validation("vortex-ring", CITATION, checks, fig_path, table)
 
 
 CASE = Case(

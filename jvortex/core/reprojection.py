@@ -38,8 +38,9 @@ at :math:`O(h^2)` (the Gaussian ring's speed against Saffman's formula stayed at
 moved from -0.29 % to -0.28 % at a/R 0.2, a/h 2). The central differences do not see the grid's checkerboard
 (Nyquist) modes; the remesh kernels damp those. On the 500-step ring above (``benchmarks/ring_conservation.py``)
 the vorticity on the faces stayed below 0.6 % of the peak, the node sum within 7.5e-8 of max|omega| x volume
-and the impulse within 1.9e-4 (spectral: 38 %, 5.3e-6, 4.7e-3); what is left is vorticity crossing the faces
-and the classical stretching.
+and the impulse within 1.9e-4 (spectral: 38 %, 5.3e-6, 4.7e-3); what is left of the node sum is vorticity
+crossing the faces, and of the impulse the interior scheme (a wider box, 6 cores + 0.2, changes it little:
+2.2e-4).
 """
 
 from __future__ import annotations

@@ -174,8 +174,7 @@ class Config:
         which removes a resolved gradient field to round-off but spreads its correction to the faces, where
         cropping feeds it back: on a Gaussian ring (a/R 0.2, a/h 2, float64, inviscid, 500 steps of 0.01, a box
         4 cores + 0.2 wide) the vorticity on the faces grew to 38 % of the peak, the total vorticity drifted
-        5.3e-6 of max|omega| x volume and the impulse 4.7e-3; with ``"box"``: 0.6 %, 7.5e-8 and 1.9e-4 (what is
-        left is vorticity leaving through the faces; README "3-D").
+        5.3e-6 of max|omega| x volume and the impulse 4.7e-3; with ``"box"``: 0.6 %, 7.5e-8 and 1.9e-4 (README "3-D").
       stages: :class:`Stages`, builders that replace stages of the step (default: none replaced).
     """
 

@@ -324,13 +324,6 @@ def make_transport_stage(config: Config, ops: Operators):
             out = spectral.irfft(grid, spectral.rfft(grid, out) * spectral.two_thirds_mask(grid, dtype), dtype)
         return out
 
-    def _reprojected(omega):
-        """``(u, omega_s)``: the solenoidal part of ``omega`` in free space (``config.reprojection``) and its velocity."""
-        if config.reprojection == "spectral":
-            return ops.velocity.solenoidal_part(omega, ops.green, ops.potential)
-        omega = reprojection.box_solenoidal(grid, omega)
-        return ops.solve(omega), omega
-
     def velocity_and_stretch(omega, U, wh=None, step=None):
         """``(u, stretch)`` of ``omega``; with ``step`` (the first stage, unbounded 3-D), also ``omega`` made
         solenoidal on the steps ``config.reproject_every`` divides, ``(u, stretch, omega)``."""
@@ -340,8 +333,13 @@ def make_transport_stage(config: Config, ops: Operators):
             uh = ops.velocity.transform(wh)
             u = spectral.irfft(grid, uh, dtype)
         elif step is not None and reproject:
-            u, omega = jax.lax.cond(step % config.reproject_period == 0, _reprojected, lambda w: (ops.solve(w), w),
-                                    omega)
+            due = step % config.reproject_period == 0
+            if config.reprojection == "spectral":  # the projection shares the velocity's zero-padded transform
+                u, omega = jax.lax.cond(due, lambda w: ops.velocity.solenoidal_part(w, ops.green, ops.potential),
+                                        lambda w: (ops.solve(w), w), omega)
+            else:  # config.reprojection == "box": the projection alone is conditional, one velocity solve after it
+                omega = jax.lax.cond(due, lambda w: reprojection.box_solenoidal(grid, w), lambda w: w, omega)
+                u = ops.solve(omega)
         else:
             u = ops.solve(omega)
         stretch = None

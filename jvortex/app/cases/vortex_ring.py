@@ -75,12 +75,13 @@ def ring_position(grid: Grid, omega) -> tuple[float, float]:
     return float(np.sum(z * wt * r) / np.sum(wt * r)), float(np.sqrt(np.sum(wt * r) / np.sum(wt / r)))
 
 
-def grid_for(core: float, h_per_core: float, t_end: float) -> Grid:
-    """An unbounded box holding the ring with a margin of 4 cores + 0.2 and its travel (0.3 per unit time)."""
+def grid_for(core: float, h_per_core: float, t_end: float, axial: float = 0.0) -> Grid:
+    """An unbounded box holding the ring with a margin of 4 cores + 0.2 (+ ``axial`` at both ends of the axis) and its
+    travel (0.3 per unit time)."""
     h = core / h_per_core
     m = 4 * core + 0.2
-    lo = (-(RADIUS + m), -(RADIUS + m), -m)
-    up = (RADIUS + m, RADIUS + m, m + 0.3 * t_end)
+    lo = (-(RADIUS + m), -(RADIUS + m), -m - axial)
+    up = (RADIUS + m, RADIUS + m, m + axial + 0.3 * t_end)
     n = tuple(int(math.ceil((u - low) / h)) for low, u in zip(lo, up))
     return Grid(n, lo, tuple(low + k * h for low, k in zip(lo, n)), "unbounded")
 
@@ -130,17 +131,6 @@ CONSERVATION = {"core": 0.2, "h_per_core": 2.0, "dt": 0.01, "n_steps": 500}
 CONSERVATION_TOL = {"total_vorticity": 1e-10, "impulse_change": 1e-6}
 
 
-def conservation_box(core: float, h_per_core: float, t_end: float) -> Grid:
-    """The conservation run's box: 4 cores + 0.2 beyond the core on every side, 0.2 more along the axis, and 0.3 per
-    unit time of travel above."""
-    h = core / h_per_core
-    m = 4 * core + 0.2
-    lo = (-(RADIUS + m), -(RADIUS + m), -m - 0.2)
-    up = (RADIUS + m, RADIUS + m, m + 0.2 + 0.3 * t_end)
-    n = tuple(int(math.ceil((u - low) / h)) for low, u in zip(lo, up))
-    return Grid(n, lo, tuple(low + k * h for low, k in zip(lo, n)), "unbounded")
-
-
 def conservation_history(reprojection: str = "box", every: int = 50, **kw) -> dict:
     r"""The inviscid ring in float64 (:data:`CONSERVATION`, overridden by ``kw``; :math:`
 u = 10^{-12}`, the default
@@ -150,7 +140,7 @@ u = 10^{-12}`, the default
     peak. Runs under ``x64(True)``."""
     p = dict(CONSERVATION, **kw)
     with x64(True):
-        grid = conservation_box(p["core"], p["h_per_core"], p["n_steps"] * p["dt"])
+        grid = grid_for(p["core"], p["h_per_core"], p["n_steps"] * p["dt"], axial=0.2)
         config = solver.Config(grid, poisson_sigma=1.0, reprojection=reprojection)
         omega = jnp.asarray(ring_vorticity(grid, p["core"]), jnp.float64)
         t0 = time.perf_counter()

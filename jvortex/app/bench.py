@@ -1025,9 +1025,7 @@ def _rollout_memory_row(n: int, n_steps: int, checkpoint, run: bool) -> dict:
     gradient wall times (one call of each compiled program)."""
     grid = Grid((n, n, n), 0.0, 2 * math.pi, "periodic")
     cfg = solver.Config(grid)
-    x, y, z = (jnp.asarray(c, jnp.float32) for c in grid.mesh())
-    w0 = jnp.stack([-jnp.cos(x) * jnp.sin(y) * jnp.sin(z), -jnp.sin(x) * jnp.cos(y) * jnp.sin(z),
-                    2 * jnp.sin(x) * jnp.sin(y) * jnp.cos(z)])
+    w0 = jnp.asarray(tg3d.initial_vorticity(grid), jnp.float32)
     sim = solver.make_simulate(cfg, n_steps, n_steps, save_fields=False, checkpoint=checkpoint, on_failure="flag")
     velocity = make_velocity_solver(grid)
 

@@ -132,8 +132,7 @@ CONSERVATION_TOL = {"total_vorticity": 1e-10, "impulse_change": 1e-6}
 
 
 def conservation_history(reprojection: str = "box", every: int = 50, **kw) -> dict:
-    r"""The inviscid ring in float64 (:data:`CONSERVATION`, overridden by ``kw``; :math:`
-u = 10^{-12}`, the default
+    r"""The inviscid ring in float64 (:data:`CONSERVATION`, overridden by ``kw``; :math:`\nu = 10^{-12}`, the default
     3-D step with ``poisson_sigma = 1`` and ``Config(reprojection=reprojection)``): every ``every`` steps the node sum
     of :math:`\omega` over :math:`\max|\omega|` times the box's volume (largest component), the impulse's change
     relative to its start, the largest :math:`|\omega|` on the box's faces and the peak, both over the initial

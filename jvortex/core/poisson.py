@@ -260,12 +260,8 @@ def _green_hat(grid: Grid, order: int, sigma: float) -> np.ndarray:
     """The kernel transform in complex128 (numpy), once per (grid, order, sigma)."""
     if not grid.all_unbounded:
         return _mixed_green_hat(grid, order, sigma)
-    h = grid.h
-    eps = sigma * h
-    big = tuple(2 * n for n in grid.shape)
-    # separations on the doubled periodic box: 0..n-1, then -n..-1
-    seps = [h * np.where(np.arange(m) < m // 2, np.arange(m), np.arange(m) - m) for m in big]
-    X = np.meshgrid(*seps, indexing="ij")
+    eps = sigma * grid.h
+    X = np.meshgrid(*[_separations(grid, a) for a in range(grid.ndim)], indexing="ij")
     r = np.sqrt(sum(x**2 for x in X))
     safe_r = np.where(r == 0, 1.0, r)
     q = _q(grid.ndim, order, r / eps)

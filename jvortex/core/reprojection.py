@@ -41,9 +41,20 @@ the vorticity on the faces stayed below 0.6 % of the peak, the node sum within 7
 and the impulse within 1.9e-4 (spectral: 38 %, 5.3e-6, 4.7e-3); what is left of the node sum is vorticity
 crossing the faces, and of the impulse the interior scheme (a wider box, 6 cores + 0.2, changes it little:
 2.2e-4).
+
+**Mixed grids** (periodic along some axes, free along the others): along a periodic axis :math:`G` and
+:math:`D` are the spectral derivative (its Nyquist mode dropped: still :math:`D = -G^T`) on every node, the
+potential periodic; the free axes are as above. :math:`DG` is then diagonal in the sine transforms of the
+chains along the free axes times the Fourier series along the periodic ones, with eigenvalues
+:math:`\sum_\text{free}\lambda_\text{chain} - \sum_\text{periodic}k^2` (never zero: at least one axis is free),
+so the same properties hold: the divergence is zero to round-off on the interior nodes (every node along the
+periodic axes), the node sum and the node sum of :math:`x\times\omega` are unchanged (a spectral derivative sums
+to zero along its periodic line).
 """
 
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
@@ -55,26 +66,49 @@ __all__ = ["box_solenoidal", "box_divergence"]
 
 
 def _check(grid: Grid, omega):
-    if grid.ndim != 3 or not grid.all_unbounded:
-        raise ValueError(f"grid={grid!r}: the box reprojection is for unbounded 3-D grids")
+    if grid.ndim != 3 or grid.all_periodic:
+        raise ValueError(f"grid={grid!r}: the box reprojection is for 3-D grids with at least one unbounded axis "
+                         "(periodic grids reproject with jvortex.core.spectral.solenoidal)")
     if tuple(omega.shape) != (3,) + grid.shape:
         raise ValueError(f"omega.shape={tuple(omega.shape)!r}: expected {(3,) + grid.shape!r} for this grid")
-    if min(grid.shape) < 5:
-        raise ValueError(f"grid.shape={grid.shape!r}: the box reprojection needs at least 5 nodes per axis")
+    small = [n for n, p in zip(grid.shape, grid.periodic) if not p and n < 5]
+    if small:
+        raise ValueError(f"grid.shape={grid.shape!r}: the box reprojection needs at least 5 nodes along each "
+                         "unbounded axis")
 
 
-def _shifted(f, axis: int, lo: int, hi: int):
-    """``f`` sliced to ``[lo, n - hi)`` along ``axis`` and to the interior ``[1, n - 1)`` along the others."""
-    idx = [slice(1, -1)] * 3
+def _interior(grid: Grid, f, axis: int, lo: int, hi: int):
+    """``f`` sliced to ``[lo, n - hi)`` along ``axis`` and to the interior ``[1, n - 1)`` along the other unbounded
+    axes (every node along the periodic ones)."""
+    idx = [slice(None) if p else slice(1, -1) for p in grid.periodic]
     idx[axis] = slice(lo, f.shape[axis] - hi)
     return f[tuple(idx)]
 
 
+def _spectral_derivative(grid: Grid, f, axis: int):
+    r""":math:`\partial_a f` along the periodic ``axis`` by the real FFT, the Nyquist mode dropped."""
+    n = f.shape[axis]
+    m = np.fft.rfftfreq(n, 1.0 / n)
+    if n % 2 == 0:
+        m[-1] = 0.0
+    shape = [1] * f.ndim
+    shape[axis] = m.size
+    ik = 1j * jnp.asarray((2 * math.pi / grid.length[axis] * m).reshape(shape), f.dtype)
+    return jnp.fft.irfft(ik * jnp.fft.rfft(f, axis=axis), n=n, axis=axis).astype(f.dtype)
+
+
 def box_divergence(grid: Grid, omega):
-    r"""The central divergence :math:`D\omega = \sum_a(\omega_{a,j+1} - \omega_{a,j-1})/2h_a` on the interior
-    nodes, shape ``tuple(n - 2 for n in grid.shape)`` (module docstring)."""
+    r"""The divergence :math:`D\omega = \sum_a D_a\omega_a` on the interior nodes (module docstring): central
+    differences :math:`(\omega_{a,j+1} - \omega_{a,j-1})/2h_a` along the unbounded axes, spectral along the periodic
+    ones; shape ``n - 2`` along the unbounded axes and ``n`` along the periodic ones."""
     _check(grid, omega)
-    return sum((_shifted(omega[a], a, 2, 0) - _shifted(omega[a], a, 0, 2)) / (2 * grid.spacing[a]) for a in range(3))
+    out = 0.0
+    for a in range(3):
+        if grid.periodic[a]:
+            out = out + _interior(grid, _spectral_derivative(grid, omega[a], a), a, 0, 0)
+        else:
+            out = out + (_interior(grid, omega[a], a, 2, 0) - _interior(grid, omega[a], a, 0, 2)) / (2 * grid.spacing[a])
+    return out
 
 
 def _dst1(x, axis: int):
@@ -93,33 +127,66 @@ def _chain_eigenvalues(m: int, h: float) -> np.ndarray:
     return -np.sin(np.pi * np.arange(1, m + 1) / (2 * (m + 1))) ** 2 / h**2
 
 
+def _periodic_eigenvalues(grid: Grid, axis: int) -> np.ndarray:
+    r"""The eigenvalues :math:`-k^2` of the squared spectral derivative along a periodic axis on the real FFT's
+    modes, zero at the dropped Nyquist mode."""
+    n = grid.shape[axis]
+    m = np.fft.rfftfreq(n, 1.0 / n) if axis == max(a for a in range(3) if grid.periodic[a]) else np.fft.fftfreq(n, 1.0 / n)
+    if n % 2 == 0:
+        m = np.where(np.abs(m) == n // 2, 0.0, m)
+    return -(2 * np.pi / grid.length[axis] * m) ** 2
+
+
 def _solve_wide_laplacian(grid: Grid, rhs):
     r""":math:`\varphi` on the interior nodes with :math:`\sum_a W_a\varphi = ` ``rhs``, :math:`W_a` the wide
-    Dirichlet Laplacian along axis :math:`a` (module docstring): per axis the odd and even chains, each by
-    the sine transform."""
-    blocks = [(rhs, ())]  # (sub-array, ((axis, start, m), ...))
-    for a in range(3):
+    Dirichlet Laplacian along an unbounded axis :math:`a` (module docstring: per axis the odd and even chains, each
+    by the sine transform) and the squared spectral derivative along a periodic one (by the FFT)."""
+    free = [a for a in range(3) if not grid.periodic[a]]
+    periodic = tuple(a for a in range(3) if grid.periodic[a])
+    blocks = [(rhs, ())]  # (sub-array, ((axis, start), ...))
+    for a in free:
         blocks = [(_dst1(jax.lax.slice_in_dim(arr, s, arr.shape[a], 2, axis=a), a), chains + ((a, s),))
                   for arr, chains in blocks for s in (0, 1)]
     phi = jnp.zeros(rhs.shape, rhs.dtype)
     for arr, chains in blocks:
-        den = 0.0  # broadcast in the program from three 1-D constants (never a constant of the grid's size)
+        den = 0.0  # broadcast in the program from 1-D constants (never a constant of the grid's size)
         for a, _ in chains:
             shape = [1, 1, 1]
             shape[a] = arr.shape[a]
             den = den + jnp.asarray(_chain_eigenvalues(arr.shape[a], grid.spacing[a]).reshape(shape), arr.dtype)
-        arr = arr / den
+        if periodic:
+            fh = jnp.fft.rfftn(arr, axes=periodic)
+            for a in periodic:
+                lam = _periodic_eigenvalues(grid, a)
+                shape = [1, 1, 1]
+                shape[a] = lam.size
+                den = den + jnp.asarray(lam.reshape(shape), arr.dtype)
+            arr = jnp.fft.irfftn(fh / den, s=[arr.shape[a] for a in periodic], axes=periodic).astype(rhs.dtype)
+        else:
+            arr = arr / den
         for a, _ in chains:
             arr = _dst1(arr, a) * (1.0 / (2 * (arr.shape[a] + 1)))
-        phi = phi.at[tuple(slice(s, None, 2) for _, s in chains)].set(arr)
+        idx = [slice(None)] * 3
+        for a, s in chains:
+            idx[a] = slice(s, None, 2)
+        phi = phi.at[tuple(idx)].set(arr)
     return phi
 
 
 def box_solenoidal(grid: Grid, omega):
     r"""The solenoidal part of ``omega`` ``(3, *grid.shape)`` in the box, :math:`\omega - G\varphi` with
-    :math:`DG\varphi = D\omega` and :math:`\varphi = 0` on the outermost node layer (module docstring): the
-    central divergence :func:`box_divergence` of the result is zero to round-off, and its node sum and linear
-    impulse equal those of ``omega`` to round-off. Linear; safe inside ``jit``/``grad``/``vmap``."""
-    phi = jnp.pad(_solve_wide_laplacian(grid, box_divergence(grid, omega)), 2)  # zero layer + one ghost layer
-    grad = jnp.stack([(_shifted(phi, a, 2, 0) - _shifted(phi, a, 0, 2)) / (2 * grid.spacing[a]) for a in range(3)])
-    return omega - grad
+    :math:`DG\varphi = D\omega` and :math:`\varphi = 0` on the outermost node layer of every unbounded axis
+    (periodic along the periodic axes; module docstring): the divergence :func:`box_divergence` of the result is
+    zero to round-off, and its node sum and linear impulse (the node sum of :math:`\tfrac12 x\times\omega`, whose
+    coordinate along a periodic axis is defined up to the period) equal those of ``omega`` to round-off. Linear;
+    safe inside ``jit``/``grad``/``vmap``.""" 
+    phi = _solve_wide_laplacian(grid, box_divergence(grid, omega))
+    pad = [(0, 0) if p else (2, 2) for p in grid.periodic]  # zero layer + one ghost layer on the unbounded axes
+    phi = jnp.pad(phi, pad)
+    grad = []
+    for a in range(3):
+        if grid.periodic[a]:
+            grad.append(_interior(grid, _spectral_derivative(grid, phi, a), a, 0, 0))
+        else:
+            grad.append((_interior(grid, phi, a, 2, 0) - _interior(grid, phi, a, 0, 2)) / (2 * grid.spacing[a]))
+    return omega - jnp.stack(grad)

@@ -164,9 +164,10 @@ class Config:
         diffusion's spectral passes (:func:`jvortex.core.spectral.solenoidal`, no transform of its own); free
         space: with the first velocity solve of the step, through the same zero-padded transform and a
         band-limited Green's function (:meth:`jvortex.core.poisson.VelocitySolver.solenoidal_part`) or in the box
-        (``reprojection``). ``0``: never; ``None`` (default): ``1`` where the grid has a reprojection, ``0`` on mixed periodic/unbounded 3-D
-        grids, which have none yet (an explicit ``reproject_every > 0`` there is refused). No effect in 2-D.
-      reprojection: unbounded 3-D grids, the reprojection's form. ``"box"`` (default,
+        (``reprojection``); mixed periodic/unbounded grids: in the box, spectral along the periodic axes
+        (:func:`jvortex.core.reprojection.box_solenoidal`). ``0``: never; ``None`` (default): ``1``. No effect in 2-D.
+      reprojection: unbounded and mixed 3-D grids, the reprojection's form. ``"box"`` (default, the only one on
+        mixed grids,
         :func:`jvortex.core.reprojection.box_solenoidal`): the potential zero on the box's outer node layer,
         central differences in conservation form, so the node sum of the vorticity and the linear impulse are kept
         to round-off and the faces do not feed the correction back; second order. ``"spectral"``: the whole-space
@@ -250,12 +251,12 @@ class Config:
                 isinstance(self.reproject_every, bool) or int(self.reproject_every) != self.reproject_every
                 or self.reproject_every < 0):
             raise ValueError(f"reproject_every={self.reproject_every!r}: must be an integer >= 0 (0: never) or None")
-        if self.grid.ndim == 3 and self.reproject_every and mixed:
-            raise ValueError(f"reproject_every={self.reproject_every!r}: the free-space reprojection is not implemented "
-                             f"on mixed periodic/unbounded 3-D grids (grid.boundary={self.grid.boundary!r}); pass "
-                             "reproject_every=0")
         if self.reprojection not in REPROJECTIONS:
             raise ValueError(f"reprojection={self.reprojection!r}: allowed values are {REPROJECTIONS}")
+        if self.grid.ndim == 3 and mixed and self.reprojection == "spectral" and self.reproject_period > 0:
+            raise ValueError(f"reprojection={self.reprojection!r}: the whole-space spectral reprojection is not "
+                             f"implemented on mixed periodic/unbounded grids (grid.boundary={self.grid.boundary!r}); "
+                             "use reprojection='box' (the default) or reproject_every=0")
         if not isinstance(self.stages, Stages):
             raise ValueError(f"stages={self.stages!r}: expected a jvortex.Stages")
 
@@ -266,11 +267,8 @@ class Config:
 
     @property
     def reproject_period(self) -> int:
-        """The steps between two reprojections (0: never): ``reproject_every``, or for ``None`` 1 where the grid has
-        a reprojection and 0 on mixed periodic/unbounded 3-D grids."""
-        if self.reproject_every is not None:
-            return int(self.reproject_every)
-        return 0 if self.grid.ndim == 3 and not (self.grid.all_periodic or self.grid.all_unbounded) else 1
+        """The steps between two reprojections (0: never): ``reproject_every``, or 1 for ``None``."""
+        return 1 if self.reproject_every is None else int(self.reproject_every)
 
     @property
     def split_transport(self) -> bool:

@@ -18,6 +18,7 @@ from scipy.special import erf, erfc, j0, j1, k0, k1
 
 import jvortex as jv
 from jvortex.core import poisson
+from jvortex.core.reprojection import box_divergence
 from jvortex.solver.config import constants
 
 P, U = "periodic", "unbounded"
@@ -352,17 +353,42 @@ def test_mixed_grids_take_the_unbounded_options():
         jv.Config(g3, poisson_order=6, reproject_every=0)
 
 
-def test_mixed_3d_has_no_reprojection():
-    """The free-space reprojection is not implemented on mixed 3-D grids: the solver and the configuration say so."""
+def test_mixed_3d_reprojects_in_the_box():
+    """Mixed 3-D grids reproject in the box (spectral along the periodic axes) by default, every step; the
+    whole-space spectral reprojection is refused there; the velocity solver has no band-limited potential."""
     g = jv.Grid((8, 8, 8), 0.0, 1.0, (P, U, U))
     v = jv.make_velocity_solver(g)
     assert v.potential_constants(jnp.float32) is None
     with pytest.raises(ValueError, match="mixed periodic/unbounded"):
         v.solenoidal_part(jnp.zeros((3, 8, 8, 8)))
-    with pytest.raises(ValueError, match="reproject_every=1"):
-        jv.Config(g, reproject_every=1)
-    assert jv.Config(g).reproject_period == 0
+    assert jv.Config(g).reproject_period == 1
+    with pytest.raises(ValueError, match="reprojection='spectral'"):
+        jv.Config(g, reprojection="spectral")
+    assert jv.Config(g, reprojection="spectral", reproject_every=0).reproject_period == 0
     assert set(constants(jv.Config(g), jnp.float32)) == {"green"}
+
+
+def test_ring_in_a_periodic_column_keeps_its_vorticity_solenoidal():
+    """A Gaussian ring travelling along a box periodic in z (free in x and y), 40 float32 steps saved every 10: with
+    the default box reprojection every step the saved vorticity's divergence, in the reprojection's own central
+    and spectral differences (:func:`~jvortex.core.reprojection.box_divergence`, over max|w|), stays at what one
+    step leaves (measured 0.008-0.015, growing with the under-resolved ring); without it (reproject_every=0) it
+    drifts from 0.22 to 0.36."""
+    g = jv.Grid((24, 24, 16), (-1.2, -1.2, -0.8), (1.2, 1.2, 0.8), (U, U, P))
+    x, y, z = g.mesh()
+    r = np.maximum(np.hypot(x, y), 1e-12)
+    core = 0.2
+    w = np.exp(-((r - 0.6) ** 2 + z**2) / core**2) / (np.pi * core**2)
+    omega = jnp.asarray(np.stack([-y / r * w, x / r * w, 0 * w]), jnp.float32)
+    params = jv.make_params(1e-3, 0.02, dtype=jnp.float32)
+    div = {}
+    for every in (None, 0):
+        cfg = jv.Config(g, reproject_every=every)
+        final, traj = jv.simulate(cfg, jv.init_state(cfg, omega), params, 40, 10)
+        assert not bool(final.failed)
+        div[every] = np.array([float(jnp.abs(box_divergence(g, f)).max() / jnp.abs(f).max()) for f in traj.omega])
+    assert div[0][-1] > 1.4 * div[0][0], div[0]  # without: the divergence drifts up
+    assert div[None].max() < 0.1 * div[0][-1], div  # with: it stays an order of magnitude below
 
 
 def test_lamb_oseen_steps_on_a_grid_periodic_in_x():

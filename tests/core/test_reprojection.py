@@ -1,4 +1,5 @@
-"""The box reprojection (:mod:`jvortex.core.reprojection`): exact discrete properties on a random field (float64),
+"""The box reprojection (:mod:`jvortex.core.reprojection`): exact discrete properties on a random field (float64,
+unbounded and mixed grids),
 second-order removal of a smooth gradient field and second-order keeping of a solenoidal ring, and its errors."""
 
 import jax
@@ -28,6 +29,27 @@ def test_random_field_is_made_solenoidal_and_keeps_its_sum_and_impulse():
     assert float(jnp.abs(box_divergence(g, ws)).max()) < 1e-12
     assert float(jnp.abs(project(ws) - ws).max()) < 1e-12
     assert float(jnp.abs(ws - w).max()) > 0.1  # it did change the field
+    np.testing.assert_allclose(np.asarray(ws.sum(axis=(1, 2, 3))), np.asarray(w.sum(axis=(1, 2, 3))), atol=1e-11)
+    np.testing.assert_allclose(np.asarray(diagnostics.impulse(g, ws)), np.asarray(diagnostics.impulse(g, w)),
+                               atol=1e-13)
+
+
+@pytest.mark.x64
+@pytest.mark.parametrize("boundary", [("unbounded", "periodic", "unbounded"), ("periodic", "periodic", "unbounded"),
+                                      ("unbounded", "unbounded", "periodic")])
+def test_mixed_grids_are_made_solenoidal_and_keep_sum_and_impulse(boundary):
+    """Mixed grids (spectral differences along the periodic axes, odd and even sizes there): white noise's
+    divergence (module docstring, ~70-90) to round-off, idempotent, the node sums and the node-sum impulse
+    unchanged to round-off."""
+    g = jv.Grid((20, 16, 23), (0.0, 0.0, 0.0), (2.0, 1.6, 2.3), boundary)
+    w = _random(g)
+    project = jax.jit(lambda f: box_solenoidal(g, f))
+    ws = project(w)
+    assert float(jnp.abs(box_divergence(g, w)).max()) > 10.0
+    assert float(jnp.abs(box_divergence(g, ws)).max()) < 1e-12
+    assert box_divergence(g, w).shape == tuple(n if p else n - 2 for n, p in zip(g.shape, g.periodic))
+    assert float(jnp.abs(project(ws) - ws).max()) < 1e-12
+    assert float(jnp.abs(ws - w).max()) > 0.1
     np.testing.assert_allclose(np.asarray(ws.sum(axis=(1, 2, 3))), np.asarray(w.sum(axis=(1, 2, 3))), atol=1e-11)
     np.testing.assert_allclose(np.asarray(diagnostics.impulse(g, ws)), np.asarray(diagnostics.impulse(g, w)),
                                atol=1e-13)
@@ -65,8 +87,11 @@ def test_float32_jit_and_vmap():
 
 
 def test_errors_name_the_argument():
-    with pytest.raises(ValueError, match="grid=.*unbounded 3-D"):
+    with pytest.raises(ValueError, match="grid=.*at least one unbounded axis"):
         box_solenoidal(jv.Grid((8, 8, 8), 0.0, 1.0), jnp.zeros((3, 8, 8, 8)))
+    with pytest.raises(ValueError, match="at least 5 nodes along each unbounded axis"):
+        box_solenoidal(jv.Grid((8, 4, 8), 0.0, (1.0, 0.5, 1.0), ("periodic", "unbounded", "periodic")),
+                      jnp.zeros((3, 8, 4, 8)))
     g = jv.Grid((8, 8, 8), 0.0, 1.0, "unbounded")
     with pytest.raises(ValueError, match=r"omega.shape=\(3, 8, 8\)"):
         box_solenoidal(g, jnp.zeros((3, 8, 8)))

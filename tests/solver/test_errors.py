@@ -181,18 +181,17 @@ def test_dt_limits_rejects(kwargs, match):
         jv.dt_limits(jv.Config(G), np.sin(x) * np.sin(y), **args)
 
 
-def test_mixed_3d_reprojection_rejected_by_the_config():
+def test_mixed_3d_spectral_reprojection_rejected_by_the_config():
     g = jv.Grid((16, 16, 16), 0.0, 1.0, ("periodic", "unbounded", "unbounded"))
-    with pytest.raises(ValueError, match="reproject_every=1"):
-        jv.Config(g, reproject_every=1)
-    assert jv.Config(g).reproject_period == 0  # the default: none where the grid has none
-    periodic = jv.Config(jv.Grid((16, 16, 16), 0.0, 1.0))
-    assert periodic.reproject_period == 1
-    import dataclasses  # the default follows the grid through dataclasses.replace
+    with pytest.raises(ValueError, match="reprojection='spectral'.*mixed periodic/unbounded"):
+        jv.Config(g, reprojection="spectral")
+    assert jv.Config(g).reproject_period == 1  # the default: every step, in the box
+    import dataclasses  # a refused combination is refused through dataclasses.replace too
 
-    assert dataclasses.replace(periodic, grid=g).reproject_period == 0
-    assert dataclasses.replace(jv.Config(g), grid=periodic.grid).reproject_period == 1
-    jv.Config(jv.Grid((16, 16), 0.0, 1.0, ("periodic", "unbounded")))  # 2-D mixed grids need no reprojection
+    spectral = jv.Config(jv.Grid((16, 16, 16), 0.0, 1.0, "unbounded"), reprojection="spectral")
+    with pytest.raises(ValueError, match="reprojection='spectral'"):
+        dataclasses.replace(spectral, grid=g)
+    jv.Config(jv.Grid((16, 16), 0.0, 1.0, ("periodic", "unbounded")), reprojection="spectral")  # 2-D: no effect
 
 
 def test_bad_poisson_sigma_named():

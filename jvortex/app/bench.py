@@ -49,7 +49,8 @@ Rows::
      "jaxcfd_wall_at_equal_error_s" (jax-cfd's error-wall frontier interpolated
      log-log at this error), "equal_error_basis" ("interpolated"; "bound" above
      the frontier's largest error: the cheapest jax-cfd run with a smaller
-     error; None below its smallest error),
+     error; "lower bound" below its smallest error: the costliest jax-cfd run,
+     none of which reached this error),
      "speedup_at_equal_error" (that / wall_s; goal >= 2)}
 """
 
@@ -433,11 +434,16 @@ def _equal_error_wall(curve, err):
     Inside the range of jax-cfd's error-wall frontier: log-log interpolation
     (``"interpolated"``). Above it: the cheapest jax-cfd run with an error
     <= ``err`` (``"bound"``: an upper bound on jax-cfd's cost, so the speed-up
-    is a bound in jvortex's favour). Below it: ``(None, None)``.
+    is a bound in jvortex's favour). Below it: the wall of the costliest jax-cfd
+    run, none of which reached ``err`` (``"lower bound"``: reaching it takes a
+    finer, costlier run, so the speed-up is a bound in jax-cfd's favour).
+    ``(None, None)`` without a finite jax-cfd error.
     """
     pts = _frontier(curve)
-    if not pts or err < pts[0][0]:
+    if not pts:
         return None, None
+    if err < pts[0][0]:
+        return max(w for e, w in curve if math.isfinite(e)), "lower bound"
     if err >= pts[-1][0]:
         return pts[-1][1], ("interpolated" if err == pts[-1][0] else "bound")
     for (e0, w0), (e1, w1) in zip(pts, pts[1:]):
@@ -1195,10 +1201,10 @@ def vs_jaxcfd_3d(quick: bool = False) -> dict:
                   "explicit advection and diffusion, the package's default time stepper, FFT pressure solve) at "
                   "Courant 0.5 of a unit velocity, with its default advection (van Leer limiters; convect_linear, "
                   "central, blows up with the default time stepper: one row at 64^3); jvortex: the taylor-green-3d case's Config (split transport, "
-                  "Lambda4,2) at the case's study steps. Wall: one timed run of the compiled program (each run is "
+                  "Lambda6,4) at the case's study steps. Wall: one timed run of the compiled program (each run is "
                   "up to minutes long), compile excluded. Equal-error speed-up as in vs-jaxcfd: jax-cfd's "
-                  "(error, wall) frontier interpolated log-log, 'bound' above its largest error, None below its "
-                  "smallest."),
+                  "(error, wall) frontier interpolated log-log, 'bound' above its largest error, 'lower bound' below "
+                  "its smallest (the costliest jax-cfd run, none of which was as accurate)."),
     }
 
 

@@ -339,7 +339,7 @@ def make_params(nu, dt, u_inf=None, *, ndim: int | None = None, dtype=None, bodi
     Raises:
       ValueError: for non-positive or non-finite ``nu``, ``dt`` or ``lam``, a
         ``u_inf`` or ``gravity`` of the wrong length, ``bodies`` that are not
-        bodies, or a free body whose density is not finite and > 0.
+        bodies or not of the flow's dimension, or a free body whose density is not finite and > 0.
     """
     dtype = dtype or jnp.result_type(float)
     bodies = tuple(bodies)
@@ -369,6 +369,9 @@ def make_params(nu, dt, u_inf=None, *, ndim: int | None = None, dtype=None, bodi
     for i, b in enumerate(bodies):
         if not isinstance(b, Body):
             raise ValueError(f"bodies[{i}]={b!r}: expected a jvortex.Body")
+        if b.shape.ndim != ndim:
+            raise ValueError(f"bodies[{i}].shape={b.shape!r} is {b.shape.ndim}-D but the flow is {ndim}-D (from "
+                             f"ndim={ndim!r}, u_inf, gravity or the first body): every body has the flow's dimension")
         if is_free(b) and _is_concrete(b.motion.density):
             rho = np.asarray(b.motion.density, dtype=float)
             if not (np.all(np.isfinite(rho)) and np.all(rho > 0)):

@@ -32,3 +32,15 @@ def test_rollout_memory_row_runs_and_differentiates():
     d_nu, d_amp = row["grad"]
     assert d_nu < 0 < d_amp  # more viscosity, less energy; a larger amplitude, more
     assert row["gradient_s"] > 0 and row["forward_s"] > 0
+
+
+def test_equal_error_wall_interpolates_bounds_and_lower_bounds():
+    """jax-cfd's wall at jvortex's error: log-log inside its (error, wall) frontier; its cheapest run at least as
+    accurate above it ("bound"); its costliest run below it ("lower bound": no run got there); nothing without a
+    finite error."""
+    curve = [(0.1, 10.0), (0.05, 40.0), (0.08, 360.0), (float("nan"), 3.0)]  # the 0.08 run is off the frontier
+    wall, basis = bench._equal_error_wall(curve, 0.05 * 2**0.5)
+    assert basis == "interpolated" and abs(wall - 20.0) < 1e-9  # halfway in log error: the log-midpoint wall
+    assert bench._equal_error_wall(curve, 0.2) == (10.0, "bound")
+    assert bench._equal_error_wall(curve, 0.01) == (360.0, "lower bound")
+    assert bench._equal_error_wall([(float("nan"), 1.0)], 0.01) == (None, None)

@@ -198,3 +198,19 @@ def test_bad_poisson_sigma_named():
     g = jv.Grid((16, 16), -1.0, 1.0, "unbounded")
     with pytest.raises(ValueError, match="poisson_sigma=-1"):
         jv.Config(g, poisson_sigma=-1.0)
+
+
+def test_make_params_refuses_a_body_of_another_dimension():
+    """A disc in a 3-D flow (or a ball with a 2-D stream, or two bodies of different dimensions) is named with the
+    flow's dimension and where it came from."""
+    from jvortex.bodies.shapes import Ball, Circle
+
+    disc = jv.Body(Circle(0.5), jv.Fixed((0.0, 0.0)))
+    ball = jv.Body(Ball(0.5), jv.Fixed((0.0, 0.0, 0.0)))
+    with pytest.raises(ValueError, match=r"bodies\[0\].shape=.* is 2-D but the flow is 3-D"):
+        jv.make_params(0.01, 0.1, (1.0, 0.0, 0.0), bodies=(disc,))
+    with pytest.raises(ValueError, match=r"bodies\[0\].shape=.* is 3-D but the flow is 2-D"):
+        jv.make_params(0.01, 0.1, ndim=2, bodies=(ball,))
+    with pytest.raises(ValueError, match=r"bodies\[1\].shape=.* is 2-D but the flow is 3-D"):
+        jv.make_params(0.01, 0.1, bodies=(ball, disc))
+    assert jv.make_params(0.01, 0.1, bodies=(ball,)).u_inf.shape == (3,)

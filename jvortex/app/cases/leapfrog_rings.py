@@ -9,7 +9,7 @@ meridian plane); ``jvortex plot runs/leapfrog-rings.h5 --index K`` draws snapsho
 row of snapshots (README gallery).
 
 At the default sizes (cores :math:`a = 0.15`, separation 0.8: :math:`a/d \approx 0.19`, :math:`h = a/2`,
-54 x 54 x 48 nodes, 432 steps to t = 12 in 90 s on 2 CPU cores) the rear ring passes through the front one
+54 x 54 x 48 nodes, 432 steps to t = 12 in 72 s on 2 CPU cores) the rear ring passes through the front one
 once (t ~ 2) and the two then merge into one ring (t ~ 6): thick cores. Repeated leapfrogging needs thinner
 cores, so finer grids.
 """

@@ -36,20 +36,24 @@ CITATION = ("Dairay, Lamballais, Laizet & Vassilicos (2017), J. Comput. Phys. 33
             "van Rees, Leonard, Pullin & Koumoutsakos (2011), J. Comput. Phys. 230, 2794-2805 (vortex method)")
 DATA = Path(__file__).parent / "data" / "tgv-re1600" / "dairay2017.csv"
 
-DEFAULTS = {"n": 64, "nu": 1 / 1600, "kernel": "lambda42", "dt": 0.04, "t_end": 12.0, "save_dt": 0.2}
+DEFAULTS = {"n": 64, "nu": 1 / 1600, "kernel": "lambda64", "dt": 0.04, "t_end": 12.0, "save_dt": 0.2}
 FULL = {}
-# The quick variant: 48^3 to t = 3, the laminar phase. Measured (float32, Lambda4,2, dt = 0.05), over
-# 1 <= t <= 3 against the DNS: nu int|omega|^2 within 1.89 % with the split step (the 3-D default; the tensor RK2
-# step: 1.92 %; checked, 2 %), the energy within 0.04 %, -dE/dt within 6 % (the scheme's own dissipation as the
-# sheets form). At 32^3 (tensor): 3.9 %, 0.19 % and 26 % (fails); at 64^3 nu int|omega|^2 is within 1.0 %. The
-# energy alone could not fail: it falls by 1.7 % over the phase.
+# The kernel: Lambda6,4. With Lambda4,2 (the case's kernel to session 4 of issue 15) the 128^3 peak of -dE/dt was
+# 6.0 % low (0.01208 at t = 8.8; 4.9 % low at t = 8.6 with half the step), its remesh dissipating the small scales
+# the peak is made of; Lambda6,4 at the same step: 0.01281 at t = 8.8 (-0.3 %, -2.0 %).
+# The quick variant: 48^3 to t = 3, the laminar phase. Measured (float32, Lambda6,4, dt = 0.05), over
+# 1 <= t <= 3 against the DNS: nu int|omega|^2 within 1.28 % with the split step (the 3-D default; Lambda4,2:
+# 1.89 %, its tensor RK2 step 1.92 %; checked, 2 %), the energy within 0.07 %. With Lambda4,2: -dE/dt within 6 %
+# (the scheme's own dissipation as the sheets form); at 32^3 (tensor) 3.9 %, 0.19 % and 26 % (fails); at 64^3
+# nu int|omega|^2 within 1.0 %. The energy alone could not fail: it falls by 1.7 % over the phase.
 QUICK = {"n": 48, "dt": 0.05, "t_end": 3.0, "save_dt": 0.1}
 QUICK_TOL = 0.02  # on nu int|omega|^2 over the laminar phase (the issue's 2 %)
 LAMINAR = (1.0, 3.0)
 PEAK_TOL, PEAK_TIME_TOL = 0.05, 0.03  # the issue's goal at 128^3
-# The full study: (n, dt) with the Lagrangian CFL about the same. Measured with the split step (the 3-D default):
-# 64^3 peak 0.01392 at t = 8.2 (+8.3 %, -8.7 %), 53 s; 96^3 0.01354 at 8.48 (+5.3 %, -5.5 %), 324 s; 128^3 0.01208 at
-# 8.8 (-6.0 %: FAIL by 1 point; -2.0 %: passes), RMS of -dE/dt 1.6e-3 / 7.9e-4 / 3.3e-4; the study ~20 min on 2 cores.
+# The full study: (n, dt) with the Lagrangian CFL about the same. Measured with the split step (the 3-D default) and
+# Lambda6,4: 64^3 peak 0.01384 at t = 8.4 (+7.7 %, -6.5 %); 96^3 0.01323 at 8.69 (+2.9 %, -3.2 %); 128^3 0.01281 at
+# 8.8 (-0.3 %, -2.0 %: both pass), RMS of -dE/dt over t <= 12 1.5e-3 / 5.4e-4 / 2.2e-4; the study 19 min on 2 cores.
+# (Lambda4,2: +8.3 / +5.3 / -6.0 % and -8.7 / -5.5 / -2.0 %, RMS 1.6e-3 / 7.9e-4 / 3.3e-4.)
 STUDY = ((64, 0.04), (96, 0.03), (128, 0.025))
 
 

@@ -81,6 +81,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.special import erf as jerf
 from scipy.special import erf, erfc, erfcx, k0, k1, sici
 
 from jvortex.core import spectral
@@ -131,8 +132,9 @@ class VelocitySolver:
     # ------------------------------------------------------------ unbounded
     def constants(self, dtype):
         r"""The transform of the regularised kernel on the doubled box, ``(d, *big spectral shape)``
-        complex, for the real ``dtype`` (``None`` on periodic grids). Cached per dtype. On mixed grids the box
-        is doubled along the free axes only and the periodic axes hold the kernel's Fourier series."""
+        complex, for the real ``dtype`` (``None`` on periodic grids). Cached per dtype; on unbounded grids built on
+        the device in ``dtype`` (:func:`_green_hat_on_device`). On mixed grids the box is doubled along the free
+        axes only and the periodic axes hold the kernel's Fourier series (numpy float64, then cast)."""
         if self.periodic:
             return None
         return _green_hat_device(self.grid, self.order, self.sigma, jnp.dtype(dtype).name)
@@ -275,10 +277,53 @@ def _green_hat(grid: Grid, order: int, sigma: float) -> np.ndarray:
     return np.stack([np.fft.rfftn(k) for k in kernel])
 
 
+def _q_jnp(ndim, order, rho):
+    """:func:`_q` in ``jax.numpy`` (on the device, in ``rho``'s dtype)."""
+    e = jnp.exp(-(rho**2) / 2)
+    if ndim == 2:
+        poly = {2: 1.0, 4: 1 - rho**2 / 2, 6: 1 - rho**2 + rho**4 / 8}[order]
+        return 1 - poly * e
+    poly = {2: 1.0, 4: 1 - rho**2 / 2}[order]
+    return jerf(rho / math.sqrt(2)) - math.sqrt(2 / math.pi) * rho * poly * e
+
+
+def _mirrored(f, axis: int):
+    """An even function's octant samples ``f`` (separations ``0..n`` along ``axis``) extended to the doubled periodic
+    box (``0..n-1``, then ``-n..-1``): the samples ``n-1..1`` appended in reverse."""
+    n = f.shape[axis] - 1
+    return jnp.concatenate([f, jnp.flip(jax.lax.slice_in_dim(f, 1, n, axis=axis), axis)], axis=axis)
+
+
+def _green_hat_on_device(grid: Grid, order: int, sigma: float, dtype) -> jax.Array:
+    r"""The kernel transform of an unbounded grid built on the device in the real ``dtype``: the radial factor
+    :math:`q(
+ho)/(2\pi r^2)` (2-D) or :math:`q(
+ho)/(4\pi r^3)` (3-D), even in every axis, is evaluated on one
+    octant of the doubled box (the separations :math:`0..n` per axis, 1/2^d of the box) and mirrored; each component
+    is that factor times one separation (odd along its axis), transformed by ``rfftn``. Equal to :func:`_green_hat`
+    to the dtype's round-off (``tests/core/test_poisson.py``)."""
+    real = jnp.dtype(dtype)
+    h = grid.h
+    nd = grid.ndim
+    octant = jnp.meshgrid(*[jnp.arange(n + 1, dtype=real) * h for n in grid.shape], indexing="ij", sparse=True)
+    r = jnp.sqrt(sum(x**2 for x in octant))
+    safe = jnp.where(r == 0, 1.0, r)
+    power, norm = (2, 2 * math.pi) if nd == 2 else (3, 4 * math.pi)
+    fac = jnp.where(r == 0, 0.0, _q_jnp(nd, order, safe / (sigma * h)) / (norm * safe**power)) * grid.cell_volume
+    for a in range(nd):
+        fac = _mirrored(fac, a)
+    seps = [jnp.asarray(_separations(grid, a), real).reshape([-1 if b == a else 1 for b in range(nd)])
+            for a in range(nd)]
+    comps = [-seps[1] * fac, seps[0] * fac] if nd == 2 else [-seps[i] * fac for i in range(3)]
+    return jnp.stack([jnp.fft.rfftn(k) for k in comps])
+
+
 @functools.lru_cache(maxsize=16)
 def _green_hat_device(grid: Grid, order: int, sigma: float, dtype: str):
     cdt = jnp.result_type(jnp.dtype(dtype), jnp.complex64)
     with jax.ensure_compile_time_eval():  # a concrete device array even when first asked for inside a trace
+        if grid.all_unbounded:  # built on the device (half the separations per axis evaluated)
+            return _green_hat_on_device(grid, order, sigma, jnp.dtype(dtype)).astype(cdt)
         return jnp.asarray(_green_hat(grid, order, sigma).astype(cdt))
 
 

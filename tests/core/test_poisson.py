@@ -241,3 +241,24 @@ def test_float32_in_float32_out():
         assert u.dtype == jnp.float32
         u64 = jv.make_velocity_solver(g)(jnp.asarray(omega))
         np.testing.assert_allclose(u, u64, atol=1e-5 * float(jnp.max(jnp.abs(u64))))
+
+
+@pytest.mark.x64
+@pytest.mark.parametrize("shape", [(12, 15), (9, 10, 11)])
+def test_kernel_transform_built_on_the_device_equals_the_numpy_one(shape):
+    """The device-built kernel transform (the radial factor on one octant of the doubled box, mirrored; odd and even
+    sizes) equals the numpy float64 one to round-off in float64 and to float32's round-off in float32, each order;
+    the solver's cached constant is the device-built one."""
+    from jvortex.core import poisson
+
+    g = jv.Grid(shape, -1.0, tuple(-1.0 + n * 0.1 for n in shape), "unbounded")
+    for order in poisson.UNBOUNDED_ORDERS[len(shape)]:
+        ref = poisson._green_hat(g, order, 1.5)
+        scale = np.abs(ref).max()
+        for dtype, tol in ((jnp.float64, 1e-14), (jnp.float32, 5e-7)):
+            dev = np.asarray(poisson._green_hat_on_device(g, order, 1.5, dtype))
+            assert dev.shape == ref.shape
+            assert np.abs(dev - ref).max() < tol * scale, (order, dtype)
+    cached = jv.make_velocity_solver(g, sigma=1.5).constants(jnp.float64)
+    top = max(poisson.UNBOUNDED_ORDERS[len(shape)])
+    np.testing.assert_array_equal(np.asarray(cached), np.asarray(poisson._green_hat_on_device(g, top, 1.5, jnp.float64)))

@@ -236,13 +236,15 @@ def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.
     return VelocitySolver(grid, order, float(sigma))
 
 
-def _q(ndim, order, rho):
-    e = np.exp(-(rho**2) / 2)
+def _q(ndim, order, rho, xp=np):
+    """The enclosed-circulation factor :math:`q_{2m}(\rho)` of the module docstring; ``xp``: ``numpy`` (float64 on the
+    host) or ``jax.numpy`` (on the device, in ``rho``'s dtype)."""
+    e = xp.exp(-(rho**2) / 2)
     if ndim == 2:
         poly = {2: 1.0, 4: 1 - rho**2 / 2, 6: 1 - rho**2 + rho**4 / 8}[order]
         return 1 - poly * e
     poly = {2: 1.0, 4: 1 - rho**2 / 2}[order]
-    return erf(rho / np.sqrt(2)) - np.sqrt(2 / np.pi) * rho * poly * e
+    return (erf if xp is np else jerf)(rho / math.sqrt(2)) - math.sqrt(2 / math.pi) * rho * poly * e
 
 
 def _padded_shape(grid: Grid) -> tuple[int, ...]:
@@ -277,16 +279,6 @@ def _green_hat(grid: Grid, order: int, sigma: float) -> np.ndarray:
     return np.stack([np.fft.rfftn(k) for k in kernel])
 
 
-def _q_jnp(ndim, order, rho):
-    """:func:`_q` in ``jax.numpy`` (on the device, in ``rho``'s dtype)."""
-    e = jnp.exp(-(rho**2) / 2)
-    if ndim == 2:
-        poly = {2: 1.0, 4: 1 - rho**2 / 2, 6: 1 - rho**2 + rho**4 / 8}[order]
-        return 1 - poly * e
-    poly = {2: 1.0, 4: 1 - rho**2 / 2}[order]
-    return jerf(rho / math.sqrt(2)) - math.sqrt(2 / math.pi) * rho * poly * e
-
-
 def _mirrored(f, axis: int):
     """An even function's octant samples ``f`` (separations ``0..n`` along ``axis``) extended to the doubled periodic
     box (``0..n-1``, then ``-n..-1``): the samples ``n-1..1`` appended in reverse."""
@@ -309,7 +301,7 @@ ho)/(4\pi r^3)` (3-D), even in every axis, is evaluated on one
     r = jnp.sqrt(sum(x**2 for x in octant))
     safe = jnp.where(r == 0, 1.0, r)
     power, norm = (2, 2 * math.pi) if nd == 2 else (3, 4 * math.pi)
-    fac = jnp.where(r == 0, 0.0, _q_jnp(nd, order, safe / (sigma * h)) / (norm * safe**power)) * grid.cell_volume
+    fac = jnp.where(r == 0, 0.0, _q(nd, order, safe / (sigma * h), jnp) / (norm * safe**power)) * grid.cell_volume
     for a in range(nd):
         fac = _mirrored(fac, a)
     seps = [jnp.asarray(_separations(grid, a), real).reshape([-1 if b == a else 1 for b in range(nd)])

@@ -18,7 +18,6 @@ from scipy.special import erf, erfc, j0, j1, k0, k1
 
 import jvortex as jv
 from jvortex.core import poisson
-from jvortex.core.reprojection import box_divergence
 from jvortex.solver.config import constants
 
 P, U = "periodic", "unbounded"
@@ -368,10 +367,24 @@ def test_mixed_3d_reprojects_in_the_box():
     assert set(constants(jv.Config(g), jnp.float32)) == {"green"}
 
 
+def _column_divergence(g, w):
+    """max|div w| / max|w| on the interior nodes of a grid free in x and y and periodic in z, written out here with
+    numpy: central differences along x and y, the spectral derivative along z (Nyquist dropped), as the box
+    reprojection defines it."""
+    h = g.spacing[0]
+    dx = (w[0, 2:, 1:-1] - w[0, :-2, 1:-1]) / (2 * h)
+    dy = (w[1, 1:-1, 2:] - w[1, 1:-1, :-2]) / (2 * h)
+    n = g.shape[2]
+    k = 2 * np.pi / g.length[2] * np.fft.fftfreq(n, 1.0 / n)
+    k[n // 2] = 0.0
+    dz = np.fft.ifft(1j * k * np.fft.fft(w[2, 1:-1, 1:-1], axis=-1), axis=-1).real
+    return float(np.abs(dx + dy + dz).max() / np.abs(w).max())
+
+
 def test_ring_in_a_periodic_column_keeps_its_vorticity_solenoidal():
     """A Gaussian ring travelling along a box periodic in z (free in x and y), 40 float32 steps saved every 10: with
     the default box reprojection every step the saved vorticity's divergence, in the reprojection's own central
-    and spectral differences (:func:`~jvortex.core.reprojection.box_divergence`, over max|w|), stays at what one
+    and spectral differences (written out in :func:`_column_divergence`, over max|w|), stays at what one
     step leaves (measured 0.008-0.015, growing with the under-resolved ring); without it (reproject_every=0) it
     drifts from 0.22 to 0.36."""
     g = jv.Grid((24, 24, 16), (-1.2, -1.2, -0.8), (1.2, 1.2, 0.8), (U, U, P))
@@ -386,7 +399,7 @@ def test_ring_in_a_periodic_column_keeps_its_vorticity_solenoidal():
         cfg = jv.Config(g, reproject_every=every)
         final, traj = jv.simulate(cfg, jv.init_state(cfg, omega), params, 40, 10)
         assert not bool(final.failed)
-        div[every] = np.array([float(jnp.abs(box_divergence(g, f)).max() / jnp.abs(f).max()) for f in traj.omega])
+        div[every] = np.array([_column_divergence(g, np.asarray(f, np.float64)) for f in traj.omega])
     assert div[0][-1] > 1.4 * div[0][0], div[0]  # without: the divergence drifts up
     assert div[None].max() < 0.1 * div[0][-1], div  # with: it stays an order of magnitude below
 

@@ -991,7 +991,7 @@ def _constant_shapes(config, dtype) -> dict:
     spec = tuple(2 * n for n in grid.shape[:-1]) + (grid.shape[-1] + 1,)
     cdt = jnp.result_type(jnp.dtype(dtype), jnp.complex64)
     out = {"green": jax.ShapeDtypeStruct((grid.ndim,) + spec, cdt)}
-    if grid.ndim == 3 and config.reproject_period > 0 and config.reprojection == "spectral":
+    if grid.ndim == 3 and config.reproject_period > 0 and config.reprojection_form == "spectral":
         out["potential"] = jax.ShapeDtypeStruct(spec, jnp.dtype(dtype))
     return out
 

@@ -14,7 +14,7 @@ import numpy as np
 from jvortex.core import spectral
 from jvortex.core.grid import Grid
 
-__all__ = ["wavenumbers", "fd_derivative", "make_gradient", "make_curl", "make_diffusion", "Diffusion"]
+__all__ = ["wavenumbers", "fd_derivative", "central_derivative", "fold_ends", "make_gradient", "make_curl", "make_diffusion", "Diffusion"]
 
 
 def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> list[np.ndarray]:
@@ -63,6 +63,38 @@ def fd_derivative(f, axis, h, periodic=False):
         return jax.lax.slice_in_dim(g, 2 + k, 2 + k + n, axis=axis)
 
     return (8 * (sl(1) - sl(-1)) - (sl(2) - sl(-2))) / (12 * h)
+
+
+def central_derivative(f, axis, h):
+    r"""Second-order centred first derivative :math:`(f_{j+1} - f_{j-1})/2h` along an unbounded ``axis``, the ghost
+    nodes linearly extrapolated (one-sided at the ends). The midpoint rule of the conservative dimension-split step
+    (:func:`jvortex.core.split.advect`): it matches the first-order effect of an M4'-type remesh, whose weights'
+    slopes at the neighbouring nodes are :math:`\mp 1/2`."""
+    n = f.shape[axis]
+    t = lambda i: jax.lax.index_in_dim(f, i % n, axis)  # noqa: E731
+    g = jnp.concatenate([2 * t(0) - t(1), f, 2 * t(-1) - t(-2)], axis=axis)
+    return (jax.lax.slice_in_dim(g, 2, n + 2, axis=axis) - jax.lax.slice_in_dim(g, 0, n, axis=axis)) / (2 * h)
+
+
+def fold_ends(f, width: int, axis: int = -1):
+    r"""Fold the ``width`` layers at each end of ``axis`` back onto the two nodes next to them, keeping the zeroth
+    and first moments along the axis: what lies :math:`k` nodes beyond the last node goes to it with weight
+    :math:`1 + k` and to the one before with weight :math:`-k` (:math:`x_{n-1} + kh = (1 + k)x_{n-1} - k x_{n-2}`),
+    likewise at the first. Returns the core, ``width`` shorter at each end. Linear (its own transpose is the
+    linear extrapolation of the core onto the layers)."""
+    axis = axis % f.ndim
+    m = f.shape[axis] - 2 * width
+    core = jax.lax.slice_in_dim(f, width, width + m, axis=axis)
+    k = jnp.arange(1, width + 1, dtype=f.dtype).reshape((-1,) + (1,) * (f.ndim - axis - 1))
+    lo = jnp.flip(jax.lax.slice_in_dim(f, 0, width, axis=axis), axis)  # k = 1..width beyond node 0
+    hi = jax.lax.slice_in_dim(f, width + m, f.shape[axis], axis=axis)  # k = 1..width beyond node m - 1
+    first = jnp.sum((1 + k) * lo, axis=axis, keepdims=True)
+    second = -jnp.sum(k * lo, axis=axis, keepdims=True)
+    last = jnp.sum((1 + k) * hi, axis=axis, keepdims=True)
+    before = -jnp.sum(k * hi, axis=axis, keepdims=True)
+    zeros = [jnp.zeros_like(first)] * (m - 4)
+    edge = jnp.concatenate([first, second, *zeros, before, last], axis=axis)
+    return core + edge
 
 
 def make_gradient(grid: Grid, method: str = "auto"):

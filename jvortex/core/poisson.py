@@ -110,13 +110,13 @@ class VelocitySolver:
     * :meth:`constants` (unbounded and mixed grids): the kernel transform to pass as ``green``, in a dtype.
     """
 
-    def __init__(self, grid: Grid, order: int | None, sigma: float):
-        self.grid, self.order, self.sigma = grid, order, sigma
+    def __init__(self, grid: Grid, order: int | None, sigma: float, curl: str = "kernel"):
+        self.grid, self.order, self.sigma, self.curl = grid, order, sigma, curl
         self.periodic = grid.all_periodic
         self.mixed = not (grid.all_periodic or grid.all_unbounded)
 
     def __repr__(self):
-        return f"VelocitySolver({self.grid!r}, order={self.order}, sigma={self.sigma})"
+        return f"VelocitySolver({self.grid!r}, order={self.order}, sigma={self.sigma}, curl={self.curl!r})"
 
     # ------------------------------------------------------------- periodic
     def transform(self, wh):
@@ -137,6 +137,8 @@ class VelocitySolver:
         axes only and the periodic axes hold the kernel's Fourier series (numpy float64, then cast)."""
         if self.periodic:
             return None
+        if self.curl == "central":
+            return _stream_green_hat_device(self.grid, self.order, self.sigma, jnp.dtype(dtype).name)
         return _green_hat_device(self.grid, self.order, self.sigma, jnp.dtype(dtype).name)
 
     def __call__(self, omega, green=None):
@@ -190,6 +192,8 @@ class VelocitySolver:
         axes = tuple(range(-grid.ndim, 0))
         K = self.constants(rdt) if green is None else green
         wh = jnp.fft.rfftn(omega, s=big, axes=axes)
+        if self.curl == "central":
+            return _central_curl(grid, jnp.fft.irfftn(K * wh, s=big, axes=axes)).astype(rdt)
         if grid.ndim == 2:
             uh = K * wh[None]
         else:
@@ -203,7 +207,24 @@ class VelocitySolver:
         return out if potential is None else (out[:3], omega - out[3:])
 
 
-def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.0) -> VelocitySolver:
+def _central_curl(grid: Grid, psi):
+    r"""The central-difference curl :math:`u = D\times\psi`, :math:`(D_a f)_j = (f_{j+1} - f_{j-1})/2h`, on the box's
+    nodes from the stream function ``psi`` ``(3, *doubled box)`` of the zero-padded convolution (which holds the
+    free-space values one node beyond the box at index -1, the wrap, and ``n``)."""
+    sl = (slice(None),) + tuple(slice(0, n + 2) for n in grid.shape)
+    psi = jnp.roll(psi, 1, axis=(1, 2, 3))[sl]  # index i + 1 holds node i, for i = -1..n
+
+    def d(f, a):
+        hi = [slice(1, -1)] * 3
+        lo = [slice(1, -1)] * 3
+        hi[a], lo[a] = slice(2, None), slice(0, -2)
+        return (f[tuple(hi)] - f[tuple(lo)]) / (2 * grid.spacing[a])
+
+    return jnp.stack([d(psi[2], 1) - d(psi[1], 2), d(psi[0], 2) - d(psi[2], 0), d(psi[1], 0) - d(psi[0], 1)])
+
+
+def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.0,
+                         curl: str = "kernel") -> VelocitySolver:
     r"""Return the pure ``velocity(omega) -> u`` for ``grid``: :math:`u = \nabla\times\psi`,
     :math:`-\Delta\psi = \omega` (without :math:`U_\infty`); a :class:`VelocitySolver`.
 
@@ -224,7 +245,20 @@ def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.
         ``sigma = 2`` with the same order of convergence; below 1 the kernel is not resolved and the order
         drops to 2. A smaller radius also smears a body's vortex sheet less, which sets the added mass of a
         free body (:mod:`jvortex.bodies.coupling`): the free-body cases use 1.
+      curl: unbounded 3-D grids, how :math:`u = \nabla\times\psi` is formed: ``"kernel"`` (default), the sampled
+        analytic derivative of the regularised kernel (one transform per component); ``"central"``, the
+        regularised stream function :math:`\psi = G_\varepsilon * \omega` (:math:`G_2 =
+        \mathrm{erf}(\rho/\sqrt2)/4\pi r`, :math:`G_4 = G_2 + e^{-\rho^2/2}/(4\pi\varepsilon\sqrt{2\pi})`) on the box
+        and one node beyond it, then second-order central differences. With ``"central"``, for any compact
+        :math:`\omega` whose central divergence is zero on every node of the lattice, :math:`\sum u\times\omega = 0`
+        exactly (the discrete :math:`\int u\times\omega = 0`; :mod:`jvortex.core.reprojection`), the property the
+        conservative free-space step (``Config(conservative=True)``) needs; second order in h.
     """
+    if curl not in ("kernel", "central"):
+        raise ValueError(f"curl={curl!r}: allowed values are 'kernel' and 'central'")
+    if curl == "central" and not (grid.all_unbounded and grid.ndim == 3):
+        raise ValueError(f"curl='central': unbounded 3-D grids only (grid.boundary={grid.boundary!r}, "
+                         f"ndim={grid.ndim})")
     if grid.all_periodic:
         return VelocitySolver(grid, None, None)
     if order is None:
@@ -233,7 +267,7 @@ def make_velocity_solver(grid: Grid, order: int | None = None, sigma: float = 2.
         raise ValueError(f"order={order!r}: allowed values in {grid.ndim}-D are {UNBOUNDED_ORDERS[grid.ndim]}")
     if not (sigma > 0 and math.isfinite(sigma)):
         raise ValueError(f"sigma={sigma!r}: must be a positive number of grid spacings")
-    return VelocitySolver(grid, order, float(sigma))
+    return VelocitySolver(grid, order, float(sigma), curl)
 
 
 def _q(ndim, order, rho, xp=np):
@@ -317,6 +351,27 @@ def _green_hat_device(grid: Grid, order: int, sigma: float, dtype: str):
         if grid.all_unbounded:  # built on the device (half the separations per axis evaluated)
             return _green_hat_on_device(grid, order, sigma, jnp.dtype(dtype)).astype(cdt)
         return jnp.asarray(_green_hat(grid, order, sigma).astype(cdt))
+
+
+@functools.lru_cache(maxsize=8)
+def _stream_green_hat(grid: Grid, order: int, sigma: float) -> np.ndarray:
+    r"""The transform of the regularised free-space Green's function on the doubled box, real (it is even), float64:
+    :math:`G_2 = \mathrm{erf}(\rho/\sqrt2)/(4\pi r)`, :math:`G_4 = G_2 + e^{-\rho^2/2}/(4\pi\varepsilon\sqrt{2\pi})`,
+    :math:`\rho = r/\varepsilon` (:math:`-G'(r) = q_{2m}(\rho)/4\pi r^2`: the velocity kernel's potential)."""
+    eps = sigma * grid.h
+    X = np.meshgrid(*[_separations(grid, a) for a in range(3)], indexing="ij")
+    rho = np.sqrt(sum(x**2 for x in X)) / eps
+    safe = np.where(rho == 0, 1.0, rho)
+    f = np.where(rho == 0, math.sqrt(2 / math.pi), erf(safe / math.sqrt(2)) / safe)
+    if order == 4:
+        f = f + np.exp(-(rho**2) / 2) / math.sqrt(2 * math.pi)
+    return np.fft.rfftn(f / (4 * math.pi * eps) * grid.cell_volume).real
+
+
+@functools.lru_cache(maxsize=16)
+def _stream_green_hat_device(grid: Grid, order: int, sigma: float, dtype: str):
+    with jax.ensure_compile_time_eval():
+        return jnp.asarray(_stream_green_hat(grid, order, sigma).astype(dtype))
 
 
 def _doubled_wavenumbers(grid: Grid, dtype):

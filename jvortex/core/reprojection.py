@@ -1,5 +1,9 @@
 r"""The free-space reprojection of a 3-D vorticity field in its box, conserving total vorticity and impulse.
 
+Two forms: :func:`box_solenoidal` (the default step's, below) and :func:`compact_solenoidal` (the conservative
+step's, ``Config(conservative=True)``; its docstring), whose central divergence is zero on every lattice node, the
+box's faces and the layer beyond them included, by conjugate gradients.
+
 Remeshing and stretching let :math:`\nabla\cdot\omega` drift from zero; the reprojection replaces
 :math:`\omega` by :math:`\omega - \nabla\varphi` with :math:`\Delta\varphi = \nabla\cdot\omega`. In free space the
 exact (whole-space) solenoidal part of a compact field is not compact: its gradient correction decays like a
@@ -54,15 +58,18 @@ to zero along its periodic line).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.sparse.linalg import cg
 
+from jvortex.core.diagnostics import impulse
 from jvortex.core.grid import Grid
 
-__all__ = ["box_solenoidal", "box_divergence"]
+__all__ = ["box_solenoidal", "box_divergence", "compact_solenoidal", "lattice_divergence"]
 
 
 def _check(grid: Grid, omega):
@@ -190,3 +197,125 @@ def box_solenoidal(grid: Grid, omega):
         else:
             grad.append((_interior(grid, phi, a, 2, 0) - _interior(grid, phi, a, 0, 2)) / (2 * grid.spacing[a]))
     return omega - jnp.stack(grad)
+
+
+# ----------------------------------------------------------------------------------- the compact projection
+# Everything below works on the free-space lattice: a field on the box is zero beyond it, and the central
+# differences D_a f = (f_{j+1} - f_{j-1})/2h see those zeros. "ext" is the box and one node layer beyond it,
+# where the divergence of a box field can be non-zero.
+
+
+def _central(f, axis: int, h: float):
+    r""":math:`(f_{j+1} - f_{j-1})/2h` along array ``axis`` on the nodes of ``f``, zero beyond its ends."""
+    n = f.shape[axis]
+    pad = [(0, 0)] * f.ndim
+    pad[axis] = (1, 1)
+    g = jnp.pad(f, pad)
+    return (jax.lax.slice_in_dim(g, 2, n + 2, axis=axis) - jax.lax.slice_in_dim(g, 0, n, axis=axis)) / (2 * h)
+
+
+def lattice_divergence(grid: Grid, omega):
+    r"""The central divergence :math:`D\cdot\omega` of a box field (zero beyond the box) on every lattice node where it
+    can be non-zero: the box and one node layer beyond it, shape ``grid.shape + 2``. Unbounded 3-D grids."""
+    ext = jnp.pad(omega, ((0, 0), (1, 1), (1, 1), (1, 1)))
+    return sum(_central(ext[a], a, grid.spacing[a]) for a in range(3))
+
+
+def _gradient_on_box(grid: Grid, lam):
+    r""":math:`-D\lambda` (the adjoint :math:`D^T\lambda` of the divergence) on the box's nodes, ``lam`` on ext."""
+    return jnp.stack([-_central(lam, a, grid.spacing[a])[1:-1, 1:-1, 1:-1] for a in range(3)])
+
+
+def _curl_on_box(grid: Grid, a):
+    r"""The central curl :math:`D\times a` of a box field ``a`` on the box (zero beyond it)."""
+    d = [[_central(a[i], j, grid.spacing[j]) for j in range(3)] for i in range(3)]
+    return jnp.stack([d[2][1] - d[1][2], d[0][2] - d[2][0], d[1][0] - d[0][1]])
+
+
+@functools.lru_cache(maxsize=8)
+def _compact_constants(grid: Grid):
+    """numpy float64 constants of :func:`compact_solenoidal`: the ext mask without edges and corners, the eight
+    parity classes on it, the preconditioner's periodic box and inverse symbol, the bump whose curls restore the
+    impulse."""
+    shape = grid.shape
+    ext = tuple(n + 2 for n in shape)
+    box = np.pad(np.ones(shape), 1)
+    rows = (box + sum(np.roll(box, s, axis=a) for a in range(3) for s in (1, -1)) > 0).astype(float)
+    idx = np.indices(ext)
+    parity = (idx[0] % 2) * 4 + (idx[1] % 2) * 2 + idx[2] % 2
+    classes = np.stack([rows * (parity == c) for c in range(8)])
+    per = tuple(m + (m % 2) + 6 for m in ext)  # even, a few nodes wider than ext (no wrap onto its own rows)
+    k = np.meshgrid(*[2 * np.pi * np.fft.fftfreq(m) for m in per], indexing="ij", sparse=True)
+    sym = sum((np.sin(kk) / h) ** 2 for kk, h in zip(k, grid.spacing))
+    inv = np.where(sym < 1e-12 * sym.max(), 0.0, 1.0 / np.where(sym < 1e-12 * sym.max(), 1.0, sym))
+    bump = np.ones(shape)
+    for a, n in enumerate(shape):
+        s = [1, 1, 1]
+        s[a] = n
+        bump = bump * (np.sin(np.pi * np.arange(n) / (n - 1)) ** 2).reshape(s)
+    return rows, classes, per, inv[..., : per[2] // 2 + 1], bump
+
+
+def compact_solenoidal(grid: Grid, omega, maxiter: int = 300):
+    r"""The compact solenoidal part of a free-space 3-D ``omega`` ``(3, *grid.shape)``: the field
+    :math:`\omega_s = \omega - v + \sum_k\mu_k\,D\times(e_k b)` supported in the box whose central divergence
+    :math:`D\cdot\omega_s` (:func:`lattice_divergence`) is zero on **every** node of the lattice, the box's faces and
+    the layer beyond them included, and whose linear impulse equals :math:`\omega`'s.
+
+    :math:`v = D^T\lambda` restricted to the box is the least-norm box field with :math:`D\cdot v = D\cdot\omega`:
+    :math:`\lambda` (on the box and one layer beyond) solves :math:`D P D^T\lambda = D\cdot\omega` (:math:`P` the
+    restriction to the box), a Neumann-like problem that the box's separable sine transforms do not diagonalise,
+    by conjugate gradients (``jax.scipy.sparse.linalg.cg``, differentiable by implicit differentiation)
+    preconditioned by the inverse of :math:`DD^T` on a periodic box a few nodes wider (one FFT pair). Its null space,
+    the eight parity classes of the central differences' decoupled sublattices, is removed from the right-hand side
+    (each class's sum of :math:`D\cdot\omega` is zero for a box field, up to round-off). The impulse
+    :math:`\tfrac12\sum x\times v` that the restriction :math:`P` leaves is given back by three exactly solenoidal
+    compact fields :math:`D\times(e_k b)`, :math:`b = \prod_a\sin^2(\pi i_a/(n_a - 1))` (zero on the faces), whose
+    impulse is :math:`e_k\sum b\,h^3` (:math:`\tfrac12\sum x\times(D\times a) = \sum a` for a compact :math:`a`).
+
+    Then, to the solver's tolerance (``10 eps`` of :math:`\|\omega\|/h`):
+
+    * :math:`\sum\omega_s = 0`: a compact field with zero central divergence has zero node sum
+      (:math:`\sum_j\omega_i = -\sum x_i\,D\cdot\omega`), as a compact solenoidal field has zero integral;
+    * :math:`\tfrac12\sum x\times\omega_s = \tfrac12\sum x\times\omega`;
+    * with the central-curl velocity (``make_velocity_solver(curl="central")``), :math:`\sum u\times\omega_s = 0`:
+      for any symmetric translation-invariant Green's function and commuting antisymmetric differences,
+      :math:`\sum (D\times G\omega)\times\omega = \sum (D\times\phi)\times\phi` with :math:`\phi = G^{1/2}\omega`,
+      whose terms are :math:`\phi_k D_k\phi_l - \phi_k D_l\phi_k`: each sums to zero by parts when
+      :math:`D\cdot\phi = 0`. This is the discrete :math:`\int u\times\omega = 0` on which the conservation of the
+      impulse rests; the box reprojection (:func:`box_solenoidal`) leaves the divergence of the outer node layer
+      and so breaks it there.
+
+    The conservative free-space step (``Config(conservative=True)``) applies it every step. Unbounded 3-D grids;
+    safe inside ``jit``/``grad``/``vmap``. ``maxiter`` bounds the iterations (measured on the ring of the conservation
+    check, 40 x 40 x 39: 28 per projection in float64, 2 in float32, whose tolerance is reached sooner; a conservative
+    step cost 2.4x / 1.4x the default one on this CPU).
+    """
+    if grid.ndim != 3 or not grid.all_unbounded:
+        raise ValueError(f"grid={grid!r}: the compact reprojection is for unbounded 3-D grids")
+    if tuple(omega.shape) != (3,) + grid.shape:
+        raise ValueError(f"omega.shape={tuple(omega.shape)!r}: expected {(3,) + grid.shape!r} for this grid")
+    dtype = omega.dtype
+    rows, classes, per, inv, bump = (jnp.asarray(c, dtype) if isinstance(c, np.ndarray) else c
+                                     for c in _compact_constants(grid))
+    ext = tuple(n + 2 for n in grid.shape)
+
+    def restrict(lam):
+        return rows * lam
+
+    def operator(lam):  # D P D^T on the rows (symmetric positive semi-definite)
+        return restrict(lattice_divergence(grid, _gradient_on_box(grid, restrict(lam))))
+
+    def precondition(r):
+        big = jnp.pad(restrict(r), [(0, p - e) for p, e in zip(per, ext)])
+        out = jnp.fft.irfftn(jnp.fft.rfftn(big) * inv, s=per)[: ext[0], : ext[1], : ext[2]]
+        return restrict(out.astype(dtype))
+
+    b = restrict(lattice_divergence(grid, omega))
+    b = b - jnp.einsum("c...,c->...", classes, jnp.einsum("c...,...->c", classes, b) / jnp.sum(classes, axis=(1, 2, 3)))
+    atol = 10 * jnp.finfo(dtype).eps * jnp.sqrt(jnp.sum(omega**2)) / grid.h
+    lam, _ = cg(operator, b, tol=0.0, atol=atol, maxiter=maxiter, M=precondition)
+    v = _gradient_on_box(grid, restrict(lam))
+    mu = impulse(grid, v) / (jnp.sum(bump) * grid.cell_volume)
+    fix = _curl_on_box(grid, jnp.stack([m * bump for m in mu]))
+    return omega - v + fix

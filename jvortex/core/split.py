@@ -39,7 +39,7 @@ import jax.numpy as jnp
 
 from jvortex.core.grid import Grid
 from jvortex.core.kernels import Kernel, get_kernel
-from jvortex.core.operators import fd_derivative
+from jvortex.core.operators import central_derivative, fd_derivative, fold_ends
 
 __all__ = ["AxisRemesher", "make_axis_remesher", "advect"]
 
@@ -59,6 +59,7 @@ class AxisRemesher:
     overflow: Callable
     kernel: Kernel
     max_shift: int
+    conservative: bool = False
 
 
 def _bulk(s):
@@ -91,23 +92,34 @@ def _moved(x, k, ax, reach, periodic):
     return _traced_shift(_pad(x, ax, reach, False), k, ax, False)
 
 
-def make_axis_remesher(grid: Grid, kernel: str | Kernel = "m4p", max_shift: int = 2) -> AxisRemesher:
+def make_axis_remesher(grid: Grid, kernel: str | Kernel = "m4p", max_shift: int = 2,
+                       conservative: bool = False) -> AxisRemesher:
     r"""Build the 1-D remesh and interpolation along any axis of ``grid`` with ``kernel``.
 
     A particle moves at most ``max_shift`` cells from its node after the common integer shift :math:`n_0`
     (the rounded mean displacement over the grid), so node :math:`j` gathers from the particles born at
     :math:`j - n_0 - o`, :math:`|o| \le r =` ``half_support - 1 + max_shift``: :math:`2r + 1` shifted products
     of one padded array, which XLA fuses into one pass. On periodic axes indices wrap; on unbounded axes
-    whatever leaves the box is dropped (and the field is zero outside it).
+    whatever leaves the box is dropped (and the field is zero outside it), unless ``conservative``: then what
+    lands beyond an unbounded face is folded back onto the face's last two nodes (:func:`fold_ends`), so a
+    remesh keeps the node sum and the first moment along its axis exactly, and :func:`advect`'s midpoint rule
+    takes central differences (:func:`~jvortex.core.operators.central_derivative`); a common shift
+    :math:`|n_0| > 2` then counts as an overflow (the fold's layers hold two cells of it).
     """
     kernel = get_kernel(kernel)
     reach = kernel.half_support - 1 + int(max_shift)
     nd = grid.ndim
+    margin = reach + 2  # the folded layers: the stencil's reach and a common shift of up to 2
 
-    def line_remesh(q, s, periodic):
+    def line_remesh(q, s, periodic, n0=None):
         """The remesh along the last axis (the fastest in memory)."""
+        if conservative and not periodic and n0 is None:
+            n0 = _bulk(s)
+            pad = [(0, 0)] * (q.ndim - 1) + [(margin, margin)]
+            out = line_remesh(jnp.pad(q, pad), jnp.pad(s, pad[-s.ndim:]), False, n0)
+            return fold_ends(out, margin)
         n = q.shape[-1]
-        n0 = _bulk(s)
+        n0 = _bulk(s) if n0 is None else n0
         r = (s - n0.astype(s.dtype)).astype(q.dtype)
         # the particles moved by the common shift first (birth node p -> p + n0), then gathered:
         # node j takes W(r_p - o) q_p from p = j - n0 - o
@@ -149,9 +161,11 @@ def make_axis_remesher(grid: Grid, kernel: str | Kernel = "m4p", max_shift: int 
     remesh, interpolate = along(line_remesh), along(line_interpolate)
 
     def overflow(s):
-        return jnp.max(jnp.abs(s - _bulk(s).astype(s.dtype))) > max_shift
+        n0 = _bulk(s)
+        over = jnp.max(jnp.abs(s - n0.astype(s.dtype))) > max_shift
+        return over | (jnp.abs(n0) > 2) if conservative else over
 
-    return AxisRemesher(remesh, interpolate, overflow, kernel, int(max_shift))
+    return AxisRemesher(remesh, interpolate, overflow, kernel, int(max_shift), bool(conservative))
 
 
 def advect(rm: AxisRemesher, grid: Grid, q, u, steps, midpoint: bool = True):
@@ -175,7 +189,11 @@ def advect(rm: AxisRemesher, grid: Grid, q, u, steps, midpoint: bool = True):
         h = grid.spacing[axis]
         v = u[axis] * (tau / h)  # the displacement in cells at the node
         if midpoint:
-            v = v * (1 + (0.5 * tau) * fd_derivative(u[axis], axis, h, grid.periodic[axis]))
+            if rm.conservative and not grid.periodic[axis]:
+                du = central_derivative(u[axis], axis, h)
+            else:
+                du = fd_derivative(u[axis], axis, h, grid.periodic[axis])
+            v = v * (1 + (0.5 * tau) * du)
         flag = rm.overflow(v)
         flags.append(flag)
         if isolate:

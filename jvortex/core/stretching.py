@@ -24,11 +24,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jvortex.core.operators import fold_ends
+
 HIGHEST = jax.lax.Precision.HIGHEST
 
 FORMS = ("classical", "transpose", "conservative")
 
-__all__ = ["FORMS", "from_gradient", "conservative_flux", "check_form"]
+__all__ = ["FORMS", "from_gradient", "conservative_flux", "conservative_central", "check_form"]
 
 
 def check_form(form: str) -> str:
@@ -50,3 +52,28 @@ def conservative_flux(omega, u):
     r"""The flux :math:`F_{ij} = \omega_j u_i` whose divergence :math:`\partial_j F_{ij}` is the conservative
     stretching, shape ``(3, 3, *shape)``."""
     return jnp.einsum("j...,i...->ij...", omega, u, precision=HIGHEST)
+
+
+def conservative_central(omega, u, spacing):
+    r"""The conservative stretching :math:`S_i = \sum_j D_j(\omega_j u_i)` of a free-space field by second-order central
+    differences with the flux zero beyond the box (as :math:`\omega` is), on the box and the node layer beyond it,
+    that layer folded back onto the faces (:func:`~jvortex.core.operators.fold_ends`). Then, exactly (round-off),
+    :math:`\sum S = 0` and :math:`\tfrac12\sum x\times S = \tfrac12\sum u\times\omega` (by parts:
+    :math:`\sum x_k D_j F_{ij} = -\delta_{jk}\sum F_{ij}`), the budget the conservative free-space step
+    (``Config(conservative=True)``) rests on. ``spacing``: the grid's three spacings."""
+    flux = jnp.pad(conservative_flux(omega, u), ((0, 0), (0, 0)) + ((2, 2),) * 3)
+
+    def d(f, a):
+        n = f.shape[a] - 2
+        return (jax.lax.slice_in_dim(f, 2, n + 2, axis=a) - jax.lax.slice_in_dim(f, 0, n, axis=a)) / (2 * spacing[a])
+
+    def on_ext(f, a):  # f on the box + 2 layers; its difference along a, cropped to the box + 1 layer elsewhere
+        out = d(f, a)
+        idx = [slice(1, -1)] * 3
+        idx[a] = slice(None)
+        return out[tuple(idx)]
+
+    out = jnp.stack([sum(on_ext(flux[i, j], j) for j in range(3)) for i in range(3)])
+    for a in range(3):
+        out = fold_ends(out, 1, axis=a + 1)
+    return out

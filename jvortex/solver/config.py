@@ -40,7 +40,7 @@ __all__ = ["Config", "Stages", "Params", "make_params", "with_dimension", "Opera
 MEAN_FLOWS = ("fixed", "momentum")
 ADVECTIONS = ("auto", "tensor", "split")
 #: the free-space 3-D reprojections (:attr:`Config.reprojection`)
-REPROJECTIONS = ("box", "spectral")
+REPROJECTIONS = ("box", "spectral", "compact")
 
 #: the stages of a step, in the order :func:`jvortex.solver.step.make_step` runs them
 STAGE_NAMES = ("body_fields", "collisions", "free_bodies", "penalization", "diffusion", "transport", "forcing",
@@ -152,7 +152,8 @@ class Config:
         9e-9 / 8e-9 / 5e-8 of max|omega| x volume; the Taylor-Green vortex at 32^3: nu
         int|omega|^2 within 4.43 % of the DNS to t = 3 for all three). Without it only the conservative and
         transpose forms keep the total vorticity of a non-solenoidal field (``tests/core/test_stretching.py``).
-        The default is the classical form, in which every 3-D figure was measured.
+        ``None`` (default): the classical form, in which every 3-D figure was measured, or the conservative one with
+        ``conservative=True``.
       dealias: 3-D periodic grids: the stretching term :math:`(\omega\cdot\nabla)u`, a product formed on the
         nodes, is cut to the 2/3 rule's band (:func:`jvortex.core.spectral.two_thirds_mask`) before the
         particles take it. Without it the grid-scale modes of an unresolved flow grow without bound (the
@@ -176,6 +177,18 @@ class Config:
         cropping feeds it back: on a Gaussian ring (a/R 0.2, a/h 2, float64, inviscid, 500 steps of 0.01, a box
         4 cores + 0.2 wide) the vorticity on the faces grew to 38 % of the peak, the total vorticity drifted
         5.3e-6 of max|omega| x volume and the impulse 4.7e-3; with ``"box"``: 0.6 %, 7.5e-8 and 1.9e-4 (README "3-D").
+        ``"compact"`` (unbounded 3-D grids): :func:`jvortex.core.reprojection.compact_solenoidal`, the central
+        divergence zero on every lattice node, the faces and the layer beyond them included, the impulse kept, by
+        conjugate gradients (about 10x the box form's cost). ``None`` (default): ``"box"``, or ``"compact"`` with
+        ``conservative=True``.
+      conservative: unbounded 3-D grids: the step that conserves the node sum of the vorticity and the linear impulse
+        to round-off and to the time step's error (README "3-D", "Conservation"): the stretching in conservative
+        form and the velocity's curl by second-order central differences (``make_velocity_solver(curl="central")``,
+        :func:`jvortex.core.stretching.conservative_central`), the compact reprojection every step and on the
+        predictor, the predictor by the split sub-steps themselves, the sub-steps' midpoint rule by central
+        differences and what they remesh beyond a face folded back onto it (``make_axis_remesher(conservative=True)``).
+        The velocity is second order in h (the default kernel's curl: order ``poisson_order``) and a step costs
+        about 2x the default's. Needs the dimension-split transport and ``reproject_every`` 1 (or None).
       stages: :class:`Stages`, builders that replace stages of the step (default: none replaced).
     """
 
@@ -195,10 +208,11 @@ class Config:
     mean_flow: str = "fixed"
     collision_range: float = 2.0
     collision_stiffness: float = collisions.LEVEL_SET_STIFFNESS
-    stretching: str = "classical"
+    stretching: str | None = None
     dealias: bool = True
     reproject_every: int | None = None
-    reprojection: str = "box"
+    reprojection: str | None = None
+    conservative: bool = False
     stages: Stages = Stages()
 
     def __post_init__(self):
@@ -243,7 +257,24 @@ class Config:
                              "must be >= 1 (a range below the grid spacing is not resolved)")
         if not (math.isfinite(self.collision_stiffness) and self.collision_stiffness > 0):
             raise ValueError(f"collision_stiffness={self.collision_stiffness!r}: must be finite and > 0")
-        check_form(self.stretching)
+        if self.stretching is not None:
+            check_form(self.stretching)
+        if not isinstance(self.conservative, bool):
+            raise ValueError(f"conservative={self.conservative!r}: expected True or False")
+        if self.conservative:
+            if self.grid.ndim != 3 or not self.grid.all_unbounded:
+                raise ValueError(f"conservative=True: the conservative step is for unbounded 3-D grids "
+                                 f"(grid.boundary={self.grid.boundary!r}, ndim={self.grid.ndim})")
+            if not self.split_transport:
+                raise ValueError(f"conservative=True needs the dimension-split transport (advection={self.advection!r}: "
+                                 "use 'auto' or 'split')")
+            if self.reproject_period != 1:
+                raise ValueError(f"conservative=True reprojects every step (reproject_every={self.reproject_every!r}: "
+                                 "leave it None or set 1)")
+            for name, value, own in (("stretching", self.stretching, "conservative"),
+                                     ("reprojection", self.reprojection, "compact")):
+                if value not in (None, own):
+                    raise ValueError(f"{name}={value!r}: conservative=True takes {name}={own!r} (leave it None)")
         if not isinstance(self.dealias, bool):
             raise ValueError(f"dealias={self.dealias!r}: expected True or False")
         mixed = not (self.grid.all_periodic or self.grid.all_unbounded)
@@ -251,8 +282,11 @@ class Config:
                 isinstance(self.reproject_every, bool) or int(self.reproject_every) != self.reproject_every
                 or self.reproject_every < 0):
             raise ValueError(f"reproject_every={self.reproject_every!r}: must be an integer >= 0 (0: never) or None")
-        if self.reprojection not in REPROJECTIONS:
-            raise ValueError(f"reprojection={self.reprojection!r}: allowed values are {REPROJECTIONS}")
+        if self.reprojection is not None and self.reprojection not in REPROJECTIONS:
+            raise ValueError(f"reprojection={self.reprojection!r}: allowed values are {REPROJECTIONS} (or None)")
+        if self.grid.ndim == 3 and mixed and self.reprojection == "compact" and self.reproject_period > 0:
+            raise ValueError(f"reprojection='compact': unbounded 3-D grids only (grid.boundary={self.grid.boundary!r}); "
+                             "use reprojection='box' (the default) on mixed grids")
         if self.grid.ndim == 3 and mixed and self.reprojection == "spectral" and self.reproject_period > 0:
             raise ValueError(f"reprojection={self.reprojection!r}: the whole-space spectral reprojection is not "
                              f"implemented on mixed periodic/unbounded grids (grid.boundary={self.grid.boundary!r}); "
@@ -269,6 +303,22 @@ class Config:
     def reproject_period(self) -> int:
         """The steps between two reprojections (0: never): ``reproject_every``, or 1 for ``None``."""
         return 1 if self.reproject_every is None else int(self.reproject_every)
+
+    @property
+    def stretching_form(self) -> str:
+        """The stretching form the step uses: ``stretching``, or ``"conservative"`` with ``conservative=True`` and
+        ``"classical"`` otherwise when it is ``None``."""
+        if self.stretching is not None:
+            return self.stretching
+        return "conservative" if self.conservative else "classical"
+
+    @property
+    def reprojection_form(self) -> str:
+        """The free-space reprojection the step uses: ``reprojection``, or ``"compact"`` with ``conservative=True``
+        and ``"box"`` otherwise when it is ``None``."""
+        if self.reprojection is not None:
+            return self.reprojection
+        return "compact" if self.conservative else "box"
 
     @property
     def split_transport(self) -> bool:
@@ -469,9 +519,10 @@ def operators(config: Config) -> Operators:
     grid = config.grid
     return Operators(
         config=config,
-        velocity=make_velocity_solver(grid, config.poisson_order, config.poisson_sigma),
+        velocity=make_velocity_solver(grid, config.poisson_order, config.poisson_sigma,
+                                      "central" if config.conservative else "kernel"),
         remesher=make_remesher(grid, config.kernel, config.remesh, config.max_shift),
-        axis_remesher=make_axis_remesher(grid, config.kernel, config.max_shift),
+        axis_remesher=make_axis_remesher(grid, config.kernel, config.max_shift, config.conservative),
         diffusion=make_diffusion(grid),
         gradient=make_gradient(grid),
         gradient_fd=make_gradient(grid, method="fd"),
@@ -492,6 +543,6 @@ def constants(config: Config, dtype) -> dict:
     green = velocity.constants(dtype)
     if green is not None:
         out["green"] = green
-    if config.ndim == 3 and config.grid.all_unbounded and config.reproject_period > 0 and config.reprojection == "spectral":
+    if config.ndim == 3 and config.grid.all_unbounded and config.reproject_period > 0 and config.reprojection_form == "spectral":
         out["potential"] = velocity.potential_constants(dtype)
     return out

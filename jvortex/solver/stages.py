@@ -303,12 +303,15 @@ def make_transport_stage(config: Config, ops: Operators):
     expand = (nd,) + (1,) * nd
 
     reproject = nd == 3 and not periodic and config.reproject_period > 0
-    form = config.stretching
+    form = config.stretching_form
     dealias = periodic and config.dealias
+    conservative = config.conservative
 
     def _stretching(omega, u, uh, dtype):
         """The stretching ``config.stretching`` of the induced velocity ``u`` (``uh``: its transform, periodic
         grids), cut to the 2/3 rule's band with ``config.dealias`` (the product's band beyond it is aliased)."""
+        if conservative:
+            return stretching.conservative_central(omega, u, grid.spacing)
         if form == "conservative":
             flux = stretching.conservative_flux(omega, u)
             if periodic:  # one transform per flux component; the divergence and the cut on the transform
@@ -334,11 +337,13 @@ def make_transport_stage(config: Config, ops: Operators):
             u = spectral.irfft(grid, uh, dtype)
         elif step is not None and reproject:
             due = step % config.reproject_period == 0
-            if config.reprojection == "spectral":  # the projection shares the velocity's zero-padded transform
+            kind = config.reprojection_form
+            if kind == "spectral":  # the projection shares the velocity's zero-padded transform
                 u, omega = jax.lax.cond(due, lambda w: ops.velocity.solenoidal_part(w, ops.green, ops.potential),
                                         lambda w: (ops.solve(w), w), omega)
-            else:  # config.reprojection == "box": the projection alone is conditional, one velocity solve after it
-                omega = jax.lax.cond(due, lambda w: reprojection.box_solenoidal(grid, w), lambda w: w, omega)
+            else:  # "box" or "compact": the projection alone is conditional, one velocity solve after it
+                project = reprojection.compact_solenoidal if kind == "compact" else reprojection.box_solenoidal
+                omega = jax.lax.cond(due, lambda w: project(grid, w), lambda w: w, omega)
                 u = ops.solve(omega)
         else:
             u = ops.solve(omega)
@@ -383,11 +388,17 @@ def make_transport_stage(config: Config, ops: Operators):
         U = free_stream(state, params)
         arm = ops.axis_remesher
         u0, s0, omega = velocity_and_stretch(omega, U, spectrum, state.step)
-        # predictor: omega at t + dt/2 to first order, an Eulerian step on the nodes (fourth-order differences),
-        # only for the midpoint velocity: omega - dt/2 (u . grad) omega (+ dt/2 stretching in 3-D)
-        g = ops.gradient_fd(omega)  # (..., ndim, *shape)
-        rate = -sum(u0[a] * g[..., a, :, :] if nd == 2 else u0[a] * g[:, a] for a in range(nd))
-        w_half = omega + 0.5 * dt * (rate if nd == 2 else rate + s0)
+        if conservative:
+            # predictor: the scheme's own half sub-steps in u(t) and half the stretching, made solenoidal on the
+            # lattice, so that sum(u x omega) of the midpoint is zero (jvortex.core.reprojection.compact_solenoidal)
+            w_half, _ = split.advect(arm, grid, omega, u0, [(a, 0.5 * dt) for a in range(nd)])
+            w_half = reprojection.compact_solenoidal(grid, w_half + 0.5 * dt * s0)
+        else:
+            # predictor: omega at t + dt/2 to first order, an Eulerian step on the nodes (fourth-order differences),
+            # only for the midpoint velocity: omega - dt/2 (u . grad) omega (+ dt/2 stretching in 3-D)
+            g = ops.gradient_fd(omega)  # (..., ndim, *shape)
+            rate = -sum(u0[a] * g[..., a, :, :] if nd == 2 else u0[a] * g[:, a] for a in range(nd))
+            w_half = omega + 0.5 * dt * (rate if nd == 2 else rate + s0)
         u_half, s_half = velocity_and_stretch(w_half, U)
         # corrector: the symmetric sequence in the midpoint velocity (Strang), the stretching at its centre
         # X/2 Y X/2 (2-D): measured more accurate than Y/2 X Y/2 (test_split), though its outer passes are

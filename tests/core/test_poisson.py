@@ -9,6 +9,8 @@ import pytest
 from conftest import EPS32, smooth_periodic_field
 
 import jvortex as jv
+from jvortex.core.grid import Grid
+from jvortex.core.poisson import make_velocity_solver
 
 # float32 tolerance of the spectral solver: the rounded input, a forward and an inverse FFT (~log2(N) ulp each,
 # N <= 4096) and a gradient for the checks that differentiate the result: 64 ulp of the field's largest value.
@@ -262,3 +264,34 @@ def test_kernel_transform_built_on_the_device_equals_the_numpy_one(shape):
     cached = jv.make_velocity_solver(g, sigma=1.5).constants(jnp.float64)
     top = max(poisson.UNBOUNDED_ORDERS[len(shape)])
     np.testing.assert_array_equal(np.asarray(cached), np.asarray(poisson._green_hat_on_device(g, top, 1.5, jnp.float64)))
+
+
+@pytest.mark.x64
+def test_central_curl_velocity_has_zero_lamb_vector_sum_on_lattice_solenoidal_vorticity():
+    """``curl="central"``: for a compact vorticity with zero central divergence on every lattice node (a noisy ring made
+    so by :func:`~jvortex.core.reprojection.compact_solenoidal`), sum u x omega = 0 to round-off (the discrete
+    int u x omega = 0; measured 2e-17 of |u| |omega| summed); the kernel's own curl misses it (measured 4e-6); the two
+    velocities agree to O(h^2) (measured 4.8 % of max|u| at a/h 1.5)."""
+    from jvortex.core.reprojection import compact_solenoidal
+
+    g = jv.Grid((24, 24, 20), (-2.4, -2.4, -2.0), (2.4, 2.4, 2.0), "unbounded")
+    x, y, z = g.mesh()
+    r = np.maximum(np.hypot(x, y), 1e-12)
+    w = np.exp(-((r - 1.0) ** 2 + z**2) / 0.09)
+    w = np.stack([-y / r * w, x / r * w, 0 * w]) * (1 + 0.01 * np.random.default_rng(0).standard_normal(w.shape))
+    w = compact_solenoidal(g, jnp.asarray(w))
+    central = make_velocity_solver(g, 4, 1.0, curl="central")
+    kernel = make_velocity_solver(g, 4, 1.0)
+    uc, uk = central(w), kernel(w)
+    norm = float(jnp.sum(jnp.linalg.norm(uc, axis=0) * jnp.linalg.norm(w, axis=0)))
+    lamb = lambda u: float(jnp.abs(jnp.sum(jnp.cross(u, w, axis=0), axis=(1, 2, 3))).max()) / norm  # noqa: E731
+    assert lamb(uc) < 1e-14
+    assert lamb(uk) > 1e-9
+    assert float(jnp.abs(uc - uk).max()) < 0.08 * float(jnp.abs(uk).max())
+
+
+def test_central_curl_is_refused_off_unbounded_3d():
+    with pytest.raises(ValueError, match="curl='central'"):
+        make_velocity_solver(Grid((16, 16, 16), 0.0, 1.0, "periodic"), curl="central")
+    with pytest.raises(ValueError, match="curl='spectral'"):
+        make_velocity_solver(Grid((16, 16, 16), 0.0, 1.0, "unbounded"), curl="spectral")

@@ -9,7 +9,7 @@ import pytest
 
 import jvortex as jv
 from jvortex.core import diagnostics
-from jvortex.core.reprojection import box_divergence, box_solenoidal
+from jvortex.core.reprojection import box_divergence, box_solenoidal, compact_solenoidal, lattice_divergence
 
 
 def _random(grid, seed=0):
@@ -97,3 +97,48 @@ def test_errors_name_the_argument():
         box_solenoidal(g, jnp.zeros((3, 8, 8)))
     with pytest.raises(ValueError, match="reprojection='fft'"):
         jv.Config(g, reprojection="fft")
+
+
+# -- the compact projection (Config(conservative=True)) ----------------------------------------------------------
+
+def _noisy_ring(g, seed=0):
+    """A sampled Gaussian ring (a/R 0.3) plus 1 % white noise where it lives: non-solenoidal on the lattice."""
+    x, y, z = g.mesh()
+    r = np.maximum(np.hypot(x, y), 1e-12)
+    w = np.exp(-((r - 1.0) ** 2 + z**2) / 0.09)
+    w = np.stack([-y / r * w, x / r * w, 0 * w])
+    noise = np.random.default_rng(seed).standard_normal(w.shape)
+    return w + 0.01 * noise * (np.abs(w) > 1e-3)
+
+
+@pytest.mark.x64
+def test_compact_projection_is_solenoidal_on_every_lattice_node_and_keeps_the_impulse():
+    """The compact projection (conjugate gradients): the central divergence on the box and the layer beyond it
+    0.04 -> round-off (of max|omega|/h), idempotent, the node sum zero (a compact lattice-solenoidal field has
+    none), the impulse unchanged; the box projection leaves the divergence of its faces' layers (measured 1e-3)."""
+    g = jv.Grid((24, 22, 20), (-2.4, -2.2, -2.0), (2.4, 2.2, 2.0), "unbounded")
+    w = jnp.asarray(_noisy_ring(g))
+    scale = float(jnp.abs(w).max()) / g.h
+    project = jax.jit(lambda f: compact_solenoidal(g, f))
+    ws = project(w)
+    assert float(jnp.abs(lattice_divergence(g, w)).max()) / scale > 1e-2
+    assert float(jnp.abs(lattice_divergence(g, ws)).max()) / scale < 1e-13
+    assert float(jnp.abs(project(ws) - ws).max()) < 1e-13
+    assert float(jnp.abs(ws.sum(axis=(1, 2, 3))).max()) / float(jnp.abs(w).max()) < 1e-12
+    I0, I1 = np.asarray(diagnostics.impulse(g, w)), np.asarray(diagnostics.impulse(g, ws))
+    assert np.abs(I1 - I0).max() < 1e-14 * np.abs(I0).max()
+    box = box_solenoidal(g, w)
+    assert float(jnp.abs(lattice_divergence(g, box)).max()) / scale > 1e-4
+
+
+def test_compact_projection_float32_and_errors():
+    """float32 in, float32 out, solenoidal to the dtype's round-off (1e-5 of max|omega|/h); mixed and periodic
+    grids are refused by name."""
+    g = jv.Grid((20, 20, 18), (-2.0, -2.0, -1.8), (2.0, 2.0, 1.8), "unbounded")
+    w = jnp.asarray(_noisy_ring(g), jnp.float32)
+    ws = jax.jit(lambda f: compact_solenoidal(g, f))(w)
+    assert ws.dtype == jnp.float32
+    assert float(jnp.abs(lattice_divergence(g, ws)).max()) * g.h / float(jnp.abs(w).max()) < 1e-5
+    mixed = jv.Grid((20, 20, 18), 0.0, (1.0, 1.0, 0.9), ("unbounded", "unbounded", "periodic"))
+    with pytest.raises(ValueError, match="unbounded 3-D"):
+        compact_solenoidal(mixed, jnp.zeros((3, 20, 20, 18)))

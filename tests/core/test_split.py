@@ -62,6 +62,27 @@ def test_a_1d_remesh_conserves_the_kernels_moments_along_its_axis(kernel, moment
 
 
 @pytest.mark.x64
+@pytest.mark.parametrize("axis", [0, 1])
+def test_the_conservative_remesh_folds_what_crosses_a_face_back_keeping_sum_and_first_moment(axis):
+    """``conservative=True``: a field on the faces of an unbounded box, moved by up to 2.3 cells across them, keeps
+    its node sum and first moment along the axis to round-off (the fold onto the last two nodes); the default remesh
+    drops what crosses (measured: 4 % of the sum); inside the box the two agree."""
+    g = jv.Grid((24, 20), -1.0, (1.0, 2 * 20 / 24 - 1), "unbounded")
+    x, y = g.mesh()
+    q = np.cos(3 * x) * np.cos(2 * y) + 1.5  # non-zero on every face
+    s = 1.1 * np.sin(2 * y + x) + 0.2  # common shift 0, up to 1.3 cells about it, both ways
+    c = x if axis == 0 else y
+    cons = np.asarray(make_axis_remesher(g, "m4p", 2, conservative=True).remesh(jnp.asarray(q), jnp.asarray(s), axis))
+    plain = np.asarray(make_axis_remesher(g, "m4p", 2).remesh(jnp.asarray(q), jnp.asarray(s), axis))
+    moved = c + s * g.h
+    np.testing.assert_allclose(cons.sum(), q.sum(), rtol=1e-13)
+    np.testing.assert_allclose((cons * c).sum(), (q * moved).sum(), rtol=1e-12, atol=1e-11)
+    assert abs(plain.sum() - q.sum()) > 1e-2 * abs(q.sum())
+    inner = (slice(4, -4), slice(None)) if axis == 0 else (slice(None), slice(4, -4))
+    np.testing.assert_allclose(cons[inner], plain[inner], atol=1e-13)
+
+
+@pytest.mark.x64
 def test_the_1d_interpolation_is_the_remeshs_adjoint():
     """<remesh(q), f> = <q, interpolate(f)> on either boundary and axis (what reverse mode and the moments rely on)."""
     rng = np.random.default_rng(0)

@@ -88,3 +88,24 @@ def test_the_transpose_form_and_the_tensor_step_keep_the_total_vorticity_of_a_no
 def test_unknown_form_is_refused():
     with pytest.raises(ValueError, match="stretching='upwind'"):
         jv.Config(jv.Grid((16, 16, 16), 0.0, 1.0), stretching="upwind")
+
+
+@pytest.mark.x64
+def test_the_central_conservative_form_keeps_the_sum_and_gives_half_sum_u_cross_omega_to_the_impulse():
+    """:func:`~jvortex.core.stretching.conservative_central` on random fields filling an uneven box (faces included):
+    the node sum of S zero and 1/2 sum x x S = 1/2 sum u x omega to round-off (the fold of the layer beyond the box
+    keeps both)."""
+    from jvortex.core.stretching import conservative_central
+
+    rng = np.random.default_rng(3)
+    shape, h = (9, 8, 10), (0.1, 0.1, 0.1)
+    w, u = (jnp.asarray(rng.standard_normal((3,) + shape)) for _ in range(2))
+    S = np.asarray(conservative_central(w, u, h))
+    x = np.meshgrid(*[0.3 + np.arange(n) * 0.1 for n in shape], indexing="ij")
+
+    def half_x_cross(f):
+        return 0.5 * np.array([(x[1] * f[2] - x[2] * f[1]).sum(), (x[2] * f[0] - x[0] * f[2]).sum(),
+                               (x[0] * f[1] - x[1] * f[0]).sum()])
+
+    assert np.abs(S.sum(axis=(1, 2, 3))).max() < 1e-12
+    np.testing.assert_allclose(half_x_cross(S), 0.5 * np.asarray(jnp.cross(u, w, axis=0)).sum(axis=(1, 2, 3)), atol=1e-12)

@@ -39,9 +39,44 @@ def _one_step(g, omega, form, **kw):
     return np.asarray(out.omega, np.float64)
 
 
+def test_the_forms_agree_as_terms_on_a_solenoidal_field():
+    """On the Taylor-Green vortex (solenoidal, band-limited on 16^3) the three terms, formed from the spectral
+    velocity and gradient as the periodic step forms them, agree to float32 round-off; on a field with a gradient
+    part added they do not (the forms differ by u (div omega) and omega x (curl u - omega))."""
+    from jvortex.core import spectral
+    from jvortex.core.poisson import make_velocity_solver
+
+    g = jv.Grid((16, 16, 16), 0.0, 2 * math.pi)
+    x, y, z = g.mesh()
+    solver = make_velocity_solver(g)
+
+    def terms(w):
+        w = jnp.asarray(w, jnp.float32)
+        uh = solver.transform(spectral.rfft(g, w))
+        u = spectral.irfft(g, uh, jnp.float32)
+        grad = spectral.gradient(g, uh, jnp.float32)
+        fh = spectral.rfft(g, stretching.conservative_flux(w, u))
+        cons = spectral.irfft(g, sum(spectral.derivative(g, fh[:, j], j) for j in range(3)), jnp.float32)
+        return [np.asarray(stretching.from_gradient(w, grad, f)) for f in ("classical", "transpose")] + [np.asarray(cons)]
+
+    w = _taylor_green(g)
+    classical, transpose, conservative = terms(w)
+    scale = np.abs(classical).max()
+    assert scale > 0.1
+    assert np.abs(transpose - classical).max() < 1e-5 * scale
+    assert np.abs(conservative - classical).max() < 1e-5 * scale
+    bad = w + np.stack([np.cos(x) * np.cos(y) * np.cos(z), -np.sin(x) * np.sin(y) * np.cos(z),
+                        -np.sin(x) * np.cos(y) * np.sin(z)])
+    classical, transpose, conservative = terms(bad)
+    assert np.abs(transpose - classical).max() > 1e-2 * scale
+    assert np.abs(conservative - classical).max() > 1e-2 * scale
+
+
+@pytest.mark.slow
 def test_the_forms_agree_on_a_solenoidal_field():
     """On the Taylor-Green vortex (solenoidal, resolved on 16^3) one step with each form gives the same field to
-    float32 round-off and the forms' truncation (measured 1e-7 in float64)."""
+    float32 round-off and the forms' truncation (measured 1e-7 in float64). Slow (three 3-D step compiles, 60 s):
+    the terms' agreement runs by default (``test_the_forms_agree_as_terms_on_a_solenoidal_field``)."""
     g = jv.Grid((16, 16, 16), 0.0, 2 * math.pi)
     w = _taylor_green(g)
     ref = _one_step(g, w, "classical")

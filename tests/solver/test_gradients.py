@@ -148,7 +148,7 @@ def scene_a():
 
 
 SCENE_A = [pytest.param("oscillation amplitude", marks=pytest.mark.slow),  # "oscillation frequency" runs by default
-           "oscillation frequency", "ellipse a", "ellipse b", "ellipse angle", "fourier coefficients", "naca thickness", "lam", "nu", "u_inf", "initial vorticity"]
+           "oscillation frequency", "ellipse a", pytest.param("ellipse b", marks=pytest.mark.slow), "ellipse angle", "fourier coefficients", "naca thickness", "lam", "nu", "u_inf", "initial vorticity"]
 
 
 @pytest.mark.parametrize("name", SCENE_A)

@@ -194,7 +194,7 @@ def test_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, rem
 
 
 @pytest.mark.parametrize("every, step, removed, form", [
-    (1, 0, True, "box"), (2, 1, False, "box"), (0, 0, False, "box"),
+    (1, 0, True, "box"), (2, 1, False, "box"), pytest.param(0, 0, False, "box", marks=pytest.mark.slow),
     pytest.param(1, 0, True, "spectral", marks=pytest.mark.slow)])  # test_poisson checks solenoidal_part by default
 def test_unbounded_3d_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, removed, form):
     """In free space the step makes the vorticity solenoidal on the steps ``reproject_every`` divides: a Gaussian

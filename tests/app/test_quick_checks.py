@@ -180,8 +180,9 @@ def test_settling_disk_quick_fails_with_broken_coupling(kind, tmp_path):
     assert len(failed) == 2 and all("quick" in n for n in failed), [(c.name, c.value) for c in v.checks]
 
 
-@pytest.mark.parametrize("kind", ["half-force", pytest.param("gravity-x2", marks=pytest.mark.slow)])
-def test_dkt_quick_fails_with_broken_coupling(kind, tmp_path):
+@pytest.mark.parametrize("kind", [pytest.param("half-force", marks=pytest.mark.slow),
+                                  pytest.param("gravity-x2", marks=pytest.mark.slow)])
+def test_dkt_quick_fails_with_broken_coupling(kind, tmp_path):  # slow: the settling disc's half-force runs by default
     with broken_coupling(kind):
         v = get_case("dkt").validate(quick=True, outdir=str(tmp_path))
     # the approach comes too early and the trailing disc falls too fast

@@ -3,6 +3,7 @@ test_poisson_mixed.py)."""
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -239,9 +240,10 @@ def test_float32_in_float32_out():
     for boundary in ("periodic", "unbounded"):
         g = jv.Grid((16, 16), -1.0, 1.0, boundary)
         omega, _ = gaussian_vortex(g)
-        u = jv.make_velocity_solver(g)(jnp.asarray(omega, jnp.float32))
+        solve = jax.jit(jv.make_velocity_solver(g))  # one compile per dtype (op by op the free-space solve is slow)
+        u = solve(jnp.asarray(omega, jnp.float32))
         assert u.dtype == jnp.float32
-        u64 = jv.make_velocity_solver(g)(jnp.asarray(omega))
+        u64 = solve(jnp.asarray(omega))
         np.testing.assert_allclose(u, u64, atol=1e-5 * float(jnp.max(jnp.abs(u64))))
 
 
@@ -279,10 +281,10 @@ def test_central_curl_velocity_has_zero_lamb_vector_sum_on_lattice_solenoidal_vo
     r = np.maximum(np.hypot(x, y), 1e-12)
     w = np.exp(-((r - 1.0) ** 2 + z**2) / 0.09)
     w = np.stack([-y / r * w, x / r * w, 0 * w]) * (1 + 0.01 * np.random.default_rng(0).standard_normal(w.shape))
-    w = compact_solenoidal(g, jnp.asarray(w))
+    w = jax.jit(lambda f: compact_solenoidal(g, f))(jnp.asarray(w))
     central = make_velocity_solver(g, 4, 1.0, curl="central")
     kernel = make_velocity_solver(g, 4, 1.0)
-    uc, uk = central(w), kernel(w)
+    uc, uk = jax.jit(central)(w), jax.jit(kernel)(w)
     norm = float(jnp.sum(jnp.linalg.norm(uc, axis=0) * jnp.linalg.norm(w, axis=0)))
     lamb = lambda u: float(jnp.abs(jnp.sum(jnp.cross(u, w, axis=0), axis=(1, 2, 3))).max()) / norm  # noqa: E731
     assert lamb(uc) < 1e-14

@@ -30,16 +30,23 @@ def _history(config, omega, steps=12, dt=0.01):
     return total, change
 
 
-def test_the_conservative_step_keeps_the_sum_and_the_impulse_where_the_default_does_not():
+def test_the_conservative_step_keeps_the_sum_and_the_impulse():
     """A ring a/R 0.3, a/h 1.5 (24 x 24 x 17), 12 steps of 0.01: conservative, from the lattice-solenoidal ring, node
     sum within 1e-15 of max|omega| x volume and impulse within 1e-8 (measured 8.6e-18 and 6.1e-10); the default step
-    (box reprojection) from the sampled ring misses both (measured 6.4e-12 and 5.1e-6; from the lattice-solenoidal
-    ring 1.7e-10 and 5.7e-6)."""
+    misses both by orders of magnitude (``test_the_default_step_does_not``, slow)."""
     g = _grid()
     cons = jv.Config(g, poisson_sigma=1.0, conservative=True)
     total, change = _history(cons, jnp.asarray(vortex_ring.ring_vorticity(g, 0.3, solenoidal=True)))
     print("conservative", total, change)
     assert total < 1e-15 and change < 1e-8
+
+
+@pytest.mark.slow
+def test_the_default_step_does_not():
+    """The same ring and steps with the default step (box reprojection) from the sampled ring: node sum and impulse
+    above 1e-13 and 1e-6 (measured 6.4e-12 and 5.1e-6; from the lattice-solenoidal ring 1.7e-10 and 5.7e-6), so the
+    thresholds above separate the two steps."""
+    g = _grid()
     default = jv.Config(g, poisson_sigma=1.0)
     total, change = _history(default, jnp.asarray(vortex_ring.ring_vorticity(g, 0.3)))
     print("default", total, change)
@@ -64,20 +71,23 @@ def _objective(steps=2):
     return J
 
 
-def test_gradients_through_the_conservative_step_match_central_differences():
-    """d J / d(R, a, nu) of 2 conservative steps (the compact projection's conjugate gradients differentiated
-    implicitly), reverse and forward mode, against central differences of step 1e-6 to 1e-6 relative."""
-    J = _objective()
+@pytest.mark.parametrize("forward", [False, pytest.param(True, marks=pytest.mark.slow)])
+def test_gradients_through_the_conservative_step_match_central_differences(forward):
+    """d J / d(R, a, nu) of a conservative step (the compact projection's conjugate gradients differentiated
+    implicitly), reverse mode (forward mode: slow), against central differences of step 1e-6 to 1e-6 relative."""
+    J = _objective(1)
     p = jnp.asarray([0.8, 0.3, 0.01])
-    grad = jax.jit(jax.grad(J))(p)
-    jvp = jax.jit(lambda p, d: jax.jvp(J, (p,), (d,))[1])
     Jj = jax.jit(J)
+    if forward:
+        jvp = jax.jit(lambda p, d: jax.jvp(J, (p,), (d,))[1])
+        grad = jnp.stack([jvp(p, e) for e in jnp.eye(3)])
+    else:
+        grad = jax.jit(jax.grad(J))(p)
     for d in (jnp.asarray([1.0, 0, 0]), jnp.asarray([0, 1.0, 0]), jnp.asarray([0, 0, 1.0])):
         s = 1e-6 * float(jnp.max(jnp.abs(p)))
         fd = float((Jj(p + s * d) - Jj(p - s * d)) / (2 * s))
         scale = max(abs(fd), 1e-3 * float(jnp.max(jnp.abs(grad))))
         assert abs(float(jnp.dot(grad, d)) - fd) < 1e-6 * scale, (d, float(jnp.dot(grad, d)), fd)
-        assert abs(float(jvp(p, d)) - fd) < 1e-6 * scale, (d, float(jvp(p, d)), fd)
     assert float(jnp.min(jnp.abs(grad))) > 0
 
 

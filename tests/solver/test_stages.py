@@ -13,6 +13,8 @@ import jvortex as jv
 from jvortex.core.remesh import make_remesher
 from jvortex.solver import stages
 
+SLOW = pytest.mark.slow
+
 N = 32
 GRID = jv.Grid((N, N), 0.0, 2 * math.pi, "periodic")
 X, Y = GRID.mesh()
@@ -179,24 +181,28 @@ def test_unresolved_3d_taylor_green_stays_bounded():
     assert bool(state.failed) or not np.all(np.isfinite(old)) or old.max() > 2.0, old
 
 
-@pytest.mark.parametrize("every, step, removed", [(1, 0, True), (2, 0, True), (2, 1, False), (0, 0, False)])
-def test_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, removed):
+@pytest.mark.parametrize("every, cases", [(2, ((0, True), (1, False))), pytest.param(1, ((0, True),), marks=SLOW),
+                                          pytest.param(0, ((0, False),), marks=SLOW)])
+def test_reprojection_removes_a_gradient_vorticity_on_its_steps(every, cases):
     """A pure-gradient vorticity omega = grad(phi) carries no velocity; the step's reprojection (on the steps
-    ``reproject_every`` divides) removes it, and without one it stays (nothing moves it)."""
+    ``reproject_every`` divides: one compiled step called at step 0 and step 1) removes it, and without one it stays
+    (nothing moves it). ``reproject_every`` 1 and 0: slow."""
     g = jv.Grid((12, 12, 12), 0.0, 2 * math.pi)
     x, y, z = g.mesh()
     w0 = np.stack([np.cos(x) * np.sin(2 * y), 2 * np.sin(x) * np.cos(2 * y), 0 * z]).astype(np.float32)  # grad(sin x sin 2y)
     config = jv.Config(g, reproject_every=every)
-    state = dataclasses.replace(jv.init_state(config, jnp.asarray(w0)), step=jnp.asarray(step, jnp.int32))
-    out = jv.make_step(config)(state, jv.make_params(1e-9, 0.1, ndim=3))
-    left = float(jnp.max(jnp.abs(out.omega))) / np.abs(w0).max()
-    assert (left < 1e-5) if removed else (left > 0.99), left
+    step_fn = jax.jit(jv.make_step(config))
+    for step, removed in cases:
+        state = dataclasses.replace(jv.init_state(config, jnp.asarray(w0)), step=jnp.asarray(step, jnp.int32))
+        out = step_fn(state, jv.make_params(1e-9, 0.1, ndim=3))
+        left = float(jnp.max(jnp.abs(out.omega))) / np.abs(w0).max()
+        assert (left < 1e-5) if removed else (left > 0.99), (step, left)
 
 
-@pytest.mark.parametrize("every, step, removed, form", [
-    (1, 0, True, "box"), (2, 1, False, "box"), pytest.param(0, 0, False, "box", marks=pytest.mark.slow),
-    pytest.param(1, 0, True, "spectral", marks=pytest.mark.slow)])  # test_poisson checks solenoidal_part by default
-def test_unbounded_3d_reprojection_removes_a_gradient_vorticity_on_its_steps(every, step, removed, form):
+@pytest.mark.parametrize("every, cases, form", [
+    (2, ((0, True), (1, False)), "box"), pytest.param(0, ((0, False),), "box", marks=SLOW),
+    pytest.param(1, ((0, True),), "spectral", marks=SLOW)])  # test_poisson checks solenoidal_part by default
+def test_unbounded_3d_reprojection_removes_a_gradient_vorticity_on_its_steps(every, cases, form):
     """In free space the step makes the vorticity solenoidal on the steps ``reproject_every`` divides: a Gaussian
     gradient field 3 h wide (no velocity) is removed to O(h^2) by the box reprojection (the default,
     :func:`~jvortex.core.reprojection.box_solenoidal`; measured 2.4e-2 of itself at 24^3) and to round-off by the
@@ -207,7 +213,9 @@ def test_unbounded_3d_reprojection_removes_a_gradient_vorticity_on_its_steps(eve
     e = np.exp(-(x**2 + y**2 + z**2) / s**2)
     w0 = np.stack([-2 * x / s**2 * e, -2 * y / s**2 * e, -2 * z / s**2 * e]).astype(np.float32)
     config = jv.Config(g, reproject_every=every, reprojection=form)
-    state = dataclasses.replace(jv.init_state(config, jnp.asarray(w0)), step=jnp.asarray(step, jnp.int32))
-    out = jv.make_step(config)(state, jv.make_params(1e-9, 0.01, ndim=3))
-    left = float(jnp.max(jnp.abs(out.omega))) / np.abs(w0).max()
-    assert (left < (0.05 if form == "box" else 1e-5)) if removed else (left > 0.99), left
+    step_fn = jax.jit(jv.make_step(config))
+    for step, removed in cases:
+        state = dataclasses.replace(jv.init_state(config, jnp.asarray(w0)), step=jnp.asarray(step, jnp.int32))
+        out = step_fn(state, jv.make_params(1e-9, 0.01, ndim=3))
+        left = float(jnp.max(jnp.abs(out.omega))) / np.abs(w0).max()
+        assert (left < (0.05 if form == "box" else 1e-5)) if removed else (left > 0.99), (step, left)

@@ -35,12 +35,15 @@ Shapes
 Exact SDFs:
   :class:`Circle`, :class:`Ball` (N-D), :class:`Ellipse` (true Euclidean
   distance, iterative closest point), :class:`Box` (N-D, optionally rounded),
-  :class:`RoundedRectangle` (2-D :class:`Box`), :class:`Polygon`.
+  :class:`RoundedRectangle` (2-D :class:`Box`), :class:`Polygon`; in 3-D
+  :class:`Ellipsoid` (true distance, Eberly's root), :class:`Cylinder` (finite),
+  :class:`Capsule`, :class:`Torus`.
 Sampled (the SDF of the polygon through boundary samples, documented error):
   :class:`NACA` (4-digit airfoil), :class:`FourierStar`.
 Combinations:
   :class:`Union`, :class:`Intersection`, :class:`Difference` (CSG by max/min),
-  :class:`Transformed` (rigid motion); :func:`rotation` (2x2 rotation matrix).
+  :class:`Transformed` (rigid motion: an angle in 2-D, a unit quaternion in 3-D);
+  :func:`rotation` (2x2 rotation matrix).
 
 References
 ----------
@@ -66,6 +69,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jvortex.bodies.pose import quaternion_to_matrix
+
 __all__ = [
     "Shape",
     "Circle",
@@ -73,6 +78,10 @@ __all__ = [
     "Ellipse",
     "Box",
     "RoundedRectangle",
+    "Ellipsoid",
+    "Cylinder",
+    "Capsule",
+    "Torus",
     "Polygon",
     "NACA",
     "FourierStar",
@@ -309,20 +318,23 @@ class Ball(Shape):
 @_pytree()
 @dataclasses.dataclass(frozen=True, eq=False)
 class Transformed(Shape):
-    r"""A shape moved by a rigid motion: rotation by ``angle``, then translation by ``offset``.
+    r"""A shape moved by a rigid motion: rotation by ``angle`` (2-D) or ``orientation`` (3-D), then translation by
+    ``offset``.
 
-    :math:`\phi(x) = \phi_{\rm shape}(R(\alpha)^T (x - x_0))` with
-    :math:`x_0` = ``offset`` and :math:`R` the counter-clockwise rotation
-    (:func:`rotation`). In 3-D only ``angle=None`` (no rotation) is supported
-    for now (a concrete zero, such as the default, is stored as ``None``);
-    ``angle=None`` is also accepted in 2-D. A rigid motion keeps
-    distances, so the result is exact where ``shape`` is, and
-    ``area() = shape.area()``. The rotation product runs at ``precision=HIGHEST`` (no TF32 on GPUs).
+    :math:`\phi(x) = \phi_{\rm shape}(R^T (x - x_0))` with :math:`x_0` = ``offset`` and :math:`R` the
+    counter-clockwise rotation :math:`R(\alpha)` (:func:`rotation`) in 2-D, or in 3-D the rotation
+    :math:`R(q)` of the unit quaternion ``orientation`` :math:`q = (w, x, y, z)`
+    (:func:`jvortex.bodies.pose.quaternion_to_matrix`, normalised first; :func:`jvortex.bodies.pose.quaternion_from_axis_angle`
+    builds one), a differentiable leaf. ``angle`` is 2-D only (a concrete zero, such as the default, is stored as
+    ``None`` in 3-D); ``orientation`` 3-D only. A rigid motion keeps distances, so the result is exact where
+    ``shape`` is, and ``area() = shape.area()``. The rotation product runs at ``precision=HIGHEST`` (no TF32 on
+    GPUs).
     """
 
     shape: Any
     offset: Any
     angle: Any = 0.0
+    orientation: Any = None
 
     def __post_init__(self):
         if not isinstance(self.shape, Shape):
@@ -342,9 +354,23 @@ class Transformed(Shape):
                 if _concrete(angle) and np.all(np.asarray(angle) == 0):
                     angle = None
                 else:
-                    raise ValueError(f"angle={_fmt(self.angle)}: rotations are only supported in 2-D; "
-                                     f"pass angle=None for the {d}-D shape {type(self.shape).__name__}")
+                    raise ValueError(f"angle={_fmt(self.angle)}: an angle rotates 2-D shapes; rotate the {d}-D "
+                                     f"shape {type(self.shape).__name__} by orientation= (a unit quaternion)")
         _set(self, "angle", angle)
+        q = self.orientation
+        if q is not None:
+            if d != 3:
+                raise ValueError(f"orientation={_fmt(q)}: a quaternion orientation rotates 3-D shapes; rotate the "
+                                 f"{d}-D shape {type(self.shape).__name__} by angle=")
+            q = _as_array(q, "orientation")
+            if q.ndim < 1 or q.shape[-1] != 4:
+                raise ValueError(f"orientation={_fmt(self.orientation)}: must be a quaternion (w, x, y, z), "
+                                 "shape (..., 4)")
+            _check_finite("orientation", q)
+            if _concrete(q) and np.any(np.linalg.norm(np.asarray(q, dtype=float), axis=-1) == 0):
+                raise ValueError(f"orientation={_fmt(self.orientation)}: a zero quaternion is no rotation; allowed: "
+                                 "any non-zero quaternion (normalised when used)")
+        _set(self, "orientation", q)
 
     @property
     def ndim(self) -> int:
@@ -356,6 +382,9 @@ class Transformed(Shape):
         y = x - self.offset
         if self.angle is not None:
             y = jnp.einsum("...i,...ij->...j", y, rotation(self.angle), precision=jax.lax.Precision.HIGHEST)  # no TF32
+        if self.orientation is not None:
+            R = quaternion_to_matrix(self.orientation).astype(y.dtype)
+            y = jnp.einsum("...i,...ij->...j", y, R, precision=jax.lax.Precision.HIGHEST)
         return y
 
     def __call__(self, x):
@@ -541,6 +570,192 @@ class RoundedRectangle(Box):
             raise ValueError(f"half_widths={_fmt(self.half_widths)}: a RoundedRectangle needs 2 half widths "
                              "(use Box for other dimensions)")
         super().__post_init__()
+
+
+# ----------------------------------------------------------------------------
+# 3-D primitives
+# ----------------------------------------------------------------------------
+
+_ELLIPSOID_BISECTIONS = 96
+
+
+@jax.jit
+def _ellipsoid_sdf(x, axes):
+    r"""Signed distance to the ellipsoid :math:`\sum_i (x_i/a_i)^2 = 1` (positive inside), ``axes`` ``(3,)``."""
+    sg = jax.lax.stop_gradient
+    q = sg(jnp.abs(x))
+    a = sg(axes)
+    # 1. The closest point of the first octant, y_i = a_i^2 q_i / (t + a_i^2), where t solves
+    #    F(t) = sum_i (a_i q_i / (t + a_i^2))^2 - 1 = 0 (Eberly): F decreases on t > -min a^2, F(a_max |q|) <= 0.
+    #    If F stays <= 0 down to -min a^2 (q on the plane of the shortest axis, inside, far from the centre of
+    #    the section), the closest point leaves that plane: t = -min a^2 and its component along that axis from the
+    #    surface equation.
+    k = jnp.argmin(a)
+    amin2 = a[k] ** 2
+    lo = jnp.full(q.shape[:-1], -amin2)
+    hi = jnp.max(a) * jnp.sqrt(jnp.sum(q * q, axis=-1))
+
+    def F(t):
+        return jnp.sum((a * q / (t[..., None] + a * a)) ** 2, axis=-1) - 1.0
+
+    def bisect(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        pos = F(mid) > 0
+        return jnp.where(pos, mid, lo), jnp.where(pos, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, _ELLIPSOID_BISECTIONS, bisect, (lo, hi))
+    t = 0.5 * (lo + hi)
+    den = t[..., None] + a * a
+    safe = jnp.where(den > 0, den, 1.0)
+    y = jnp.where(den > 0, a * a * q / safe, 0.0)
+    # the degenerate branch: along the shortest axis the component that puts y on the surface
+    rest = 1.0 - jnp.sum(jnp.where(jnp.arange(3) == k, 0.0, (y / a) ** 2), axis=-1)
+    yk = a[k] * jnp.sqrt(jnp.maximum(rest, 0.0))
+    degenerate = jnp.take(den, k, axis=-1) <= 10 * jnp.finfo(q.dtype).eps * amin2
+    y = jnp.where((jnp.arange(3) == k) & degenerate[..., None], yk[..., None], y)
+    # 2. The closest point as a direction u on the unit sphere (y = a u), back in the octant of x: with u fixed the
+    #    point a u stays on the surface for any a, so the distance's first derivatives in x and a are exact
+    #    (envelope theorem) without differentiating the bisection.
+    u = y / a
+    u = u / _safe_norm(u)[..., None]
+    u = jnp.where(sg(x) < 0, -u, u)
+    d = _safe_norm(x - axes * u)
+    inside = jnp.sum((sg(x) / a) ** 2, axis=-1) < 1
+    return jnp.where(inside, d, -d)
+
+
+@_pytree()
+@dataclasses.dataclass(frozen=True, eq=False)
+class Ellipsoid(Shape):
+    r"""Ellipsoid with semi-axes :math:`(a, b, c)` along x, y, z, centred at the origin (3-D).
+
+    :math:`\phi(q) = \pm\min_{y \in \partial E}|q - y|`, + inside :math:`\sum (q_i/a_i)^2 < 1`: the true
+    Euclidean distance. The closest point in the octant of :math:`q` is
+    :math:`y_i = a_i^2 q_i/(t + a_i^2)` with :math:`t` the root of
+    :math:`\sum_i (a_i q_i/(t + a_i^2))^2 = 1` on :math:`t > -\min a_i^2` (Eberly), found by 96 bisections (a
+    fixed count: jit/vmap friendly), with the degenerate case of a point on the plane of the shortest axis
+    handled. First derivatives w.r.t. ``x`` and the semi-axes are exact (the closest point held as a direction
+    on the unit sphere, envelope theorem). ``area()`` is the volume :math:`\tfrac43\pi abc`.
+    """
+
+    semi_axes: Any
+
+    def __post_init__(self):
+        s = _as_array(self.semi_axes, "semi_axes")
+        if s.ndim < 1 or s.shape[-1] != 3:
+            raise ValueError(f"semi_axes={_fmt(self.semi_axes)}: an Ellipsoid needs 3 semi-axes (a, b, c)")
+        _check_positive("semi_axes", s)
+        _set(self, "semi_axes", s)
+
+    @property
+    def ndim(self) -> int:
+        return 3
+
+    def __call__(self, x):
+        x = _points(x, 3, "Ellipsoid")
+        return _ellipsoid_sdf(x, self.semi_axes.astype(x.dtype))
+
+    def area(self):
+        return 4.0 / 3.0 * jnp.pi * jnp.prod(self.semi_axes, axis=-1)
+
+
+@_pytree()
+@dataclasses.dataclass(frozen=True, eq=False)
+class Cylinder(Shape):
+    r"""Finite circular cylinder of radius :math:`r` and half length :math:`L` along z, centred at the origin (3-D).
+
+    With :math:`q = (\sqrt{x^2 + y^2} - r,\ |z| - L)`:
+    :math:`\phi = -|\max(q, 0)| - \min(\max(q_1, q_2), 0)` (the 2-D box distance in the meridian half plane):
+    exact inside and outside, the rims included. ``area()`` is the volume :math:`2\pi r^2 L`.
+    """
+
+    radius: Any
+    half_length: Any
+
+    def __post_init__(self):
+        for name in ("radius", "half_length"):
+            _set(self, name, _as_array(getattr(self, name), name))
+            _check_positive(name, getattr(self, name))
+
+    @property
+    def ndim(self) -> int:
+        return 3
+
+    def __call__(self, x):
+        x = _points(x, 3, "Cylinder")
+        q = jnp.stack([_safe_norm(x[..., :2]) - self.radius, jnp.abs(x[..., 2]) - self.half_length], -1)
+        return -_safe_norm(jnp.maximum(q, 0.0)) - jnp.minimum(jnp.max(q, axis=-1), 0.0)
+
+    def area(self):
+        return 2.0 * jnp.pi * self.radius**2 * self.half_length
+
+
+@_pytree()
+@dataclasses.dataclass(frozen=True, eq=False)
+class Capsule(Shape):
+    r"""Capsule: the points within :math:`r` of the segment :math:`|z| \le L` on the z axis (3-D).
+
+    :math:`\phi = r - |x - \mathrm{clip}(z, -L, L)\,e_z|`; exact. ``area()`` is the volume
+    :math:`2\pi r^2 L + \tfrac43\pi r^3`.
+    """
+
+    radius: Any
+    half_length: Any
+
+    def __post_init__(self):
+        _set(self, "radius", _as_array(self.radius, "radius"))
+        _check_positive("radius", self.radius)
+        L = _as_array(self.half_length, "half_length")
+        if _concrete(L) and (not np.all(np.isfinite(np.asarray(L))) or np.any(np.asarray(L) < 0)):
+            raise ValueError(f"half_length={_fmt(self.half_length)}: must be finite and >= 0 (0: a ball)")
+        _set(self, "half_length", L)
+
+    @property
+    def ndim(self) -> int:
+        return 3
+
+    def __call__(self, x):
+        x = _points(x, 3, "Capsule")
+        z = jnp.clip(x[..., 2], -self.half_length, self.half_length)
+        return self.radius - _safe_norm(jnp.stack([x[..., 0], x[..., 1], x[..., 2] - z], -1))
+
+    def area(self):
+        return 2.0 * jnp.pi * self.radius**2 * self.half_length + 4.0 / 3.0 * jnp.pi * self.radius**3
+
+
+@_pytree()
+@dataclasses.dataclass(frozen=True, eq=False)
+class Torus(Shape):
+    r"""Torus about the z axis: tube radius :math:`r` around the circle of radius :math:`R` in the plane z = 0 (3-D).
+
+    :math:`\phi = r - |(\sqrt{x^2 + y^2} - R,\ z)|`; exact (:math:`0 < r < R`: a ring torus). ``area()`` is the
+    volume :math:`2\pi^2 R r^2`.
+    """
+
+    major_radius: Any
+    minor_radius: Any
+
+    def __post_init__(self):
+        for name in ("major_radius", "minor_radius"):
+            _set(self, name, _as_array(getattr(self, name), name))
+            _check_positive(name, getattr(self, name))
+        if _concrete(self.major_radius, self.minor_radius) and np.any(
+                np.asarray(self.minor_radius) >= np.asarray(self.major_radius)):
+            raise ValueError(f"minor_radius={_fmt(self.minor_radius)}: must be below major_radius="
+                             f"{_fmt(self.major_radius)} (a ring torus)")
+
+    @property
+    def ndim(self) -> int:
+        return 3
+
+    def __call__(self, x):
+        x = _points(x, 3, "Torus")
+        rho = _safe_norm(x[..., :2]) - self.major_radius
+        return self.minor_radius - _safe_norm(jnp.stack([rho, x[..., 2]], -1))
+
+    def area(self):
+        return 2.0 * jnp.pi**2 * self.major_radius * self.minor_radius**2
 
 
 # ----------------------------------------------------------------------------

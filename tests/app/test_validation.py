@@ -68,6 +68,7 @@ def test_conservation_drift_in_float32():
     assert drift["pair"] < 1e-5, drift  # impulse: README 5e-6
 
 
+@pytest.mark.slow  # the full validations (17 s); their quick variants run by default
 def test_taylor_green_and_lamb_oseen_readme_figures(tmp_path):
     """README, table of validations (float32): taylor-green at 64^2, rel. L2 error 4.3e-3 (nu = 0.01) and 2.3e-3
     (nu = 0.05); lamb-oseen at 128^2, velocity 1.2e-4 and vorticity 1.1e-3 (measured: 4.25e-3, 2.31e-3, 1.18e-4,

@@ -249,7 +249,8 @@ def test_rigid_momentum_is_first_order_and_reaches_1e_3():
 
 
 @pytest.mark.x64
-@pytest.mark.parametrize("free_body_setting", [False, pytest.param(True, marks=pytest.mark.slow)])
+@pytest.mark.slow  # 20 s; test_gradients.py::test_free_body_directional_derivative runs by default
+@pytest.mark.parametrize("free_body_setting", [False, True])
 def test_gradient_of_settling_distance_wrt_density(free_body_setting):
     """d(distance fallen)/d(density) against central differences, with the defaults and with the free-body cases'
     setting (smoothing radius h, the masks moved out by the splitting slip)."""
@@ -395,6 +396,7 @@ def test_disc_rests_on_the_floor_of_a_container():
 
 
 @pytest.mark.x64
+@pytest.mark.slow  # 30 s; the collisions' forward tests and the free-body gradients run by default
 def test_gradient_through_a_collision():
     """d(final position of disc 0)/d(its initial position) across a rebound, against central differences.
 

@@ -381,6 +381,7 @@ def _column_divergence(g, w):
     return float(np.abs(dx + dy + dz).max() / np.abs(w).max())
 
 
+@pytest.mark.slow  # 23 s; the mixed grids' projection runs by default (tests/core/test_reprojection.py)
 def test_ring_in_a_periodic_column_keeps_its_vorticity_solenoidal():
     """A Gaussian ring travelling along a box periodic in z (free in x and y), 40 float32 steps saved every 10: with
     the default box reprojection every step the saved vorticity's divergence, in the reprojection's own central

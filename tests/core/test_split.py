@@ -1,6 +1,6 @@
 """Dimension-split transport (:mod:`jvortex.core.split`, ``Config(advection="split")``): the 1-D remesh against
-the tensor form, its moments and adjoint, failures and gradients by default; the step's orders in space and time
-against fine runs and the 3-D step are ``slow`` (``pytest -m slow``, 50 s)."""
+the tensor form, its moments and adjoint, the conservative fold and failures by default; the step's orders in space
+and time against fine runs, the 3-D step and the 2-D gradients are ``slow`` (``pytest -m slow``, 70 s)."""
 
 import math
 
@@ -170,6 +170,7 @@ def test_split_overflow_is_a_failure():
 
 
 @pytest.mark.x64
+@pytest.mark.slow  # 17 s; the 3-D default (split) step's gradients run by default (tests/solver/test_gradients_3d.py)
 def test_split_step_gradients_match_central_differences():
     """d/d(u_inf_x) and d/d(nu) of a scalar of 5 split steps, reverse mode against central differences (float64)."""
     g = jv.Grid((16, 16), 0.0, 2 * math.pi)

@@ -148,7 +148,7 @@ def scene_a():
 
 
 SCENE_A = [pytest.param("oscillation amplitude", marks=pytest.mark.slow),  # "oscillation frequency" runs by default
-           "oscillation frequency", "ellipse a", pytest.param("ellipse b", marks=pytest.mark.slow), "ellipse angle", "fourier coefficients", pytest.param("naca thickness", marks=pytest.mark.slow),
+           "oscillation frequency", "ellipse a", pytest.param("ellipse b", marks=pytest.mark.slow), pytest.param("ellipse angle", marks=pytest.mark.slow), "fourier coefficients", pytest.param("naca thickness", marks=pytest.mark.slow),
            pytest.param("lam", marks=pytest.mark.slow), "nu", pytest.param("u_inf", marks=pytest.mark.slow),
            "initial vorticity"]  # slow ones: the same path as a default sibling (a body's shape, a scalar parameter)
 

@@ -69,6 +69,7 @@ def test_gradients_identical_across_checkpoint_policies(plain_gradient, ck):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.max(np.abs(b)), err_msg=f"{ck}: {name}")
 
 
+@pytest.mark.slow  # 17 s; the checkpoint policies' identical gradients run by default
 def test_checkpointed_body_gradient():
     """With a body (forces, level set, penalization): the shape derivative of the mean drag through checkpoints."""
     X, Y = GRID_B.mesh()

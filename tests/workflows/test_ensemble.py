@@ -160,6 +160,7 @@ def test_shape_ensemble_equals_loop_of_single_runs():
     assert np.min([np.linalg.norm(f[i] - f[j]) for i in range(3) for j in range(i)]) > 1e-3 * np.abs(f).max()
 
 
+@pytest.mark.slow  # 19 s; the ensemble's forward equalities run by default
 def test_gradient_of_ensemble_is_stack_of_member_gradients():
     """d(sum_i J_i)/d(params) over one ensemble run = each member's own gradient (shared initial state).
 

@@ -14,7 +14,7 @@ import numpy as np
 from jvortex.core import spectral
 from jvortex.core.grid import Grid
 
-__all__ = ["wavenumbers", "fd_derivative", "central_derivative", "fold_ends", "make_gradient", "make_curl", "make_diffusion", "Diffusion"]
+__all__ = ["wavenumbers", "fd_derivative", "central_derivative", "central_difference_zero", "fold_ends", "make_gradient", "make_curl", "make_diffusion", "Diffusion"]
 
 
 def wavenumbers(grid: Grid, rfft: bool = True, zero_nyquist: bool = False) -> list[np.ndarray]:
@@ -73,6 +73,16 @@ def central_derivative(f, axis, h):
     n = f.shape[axis]
     t = lambda i: jax.lax.index_in_dim(f, i % n, axis)  # noqa: E731
     g = jnp.concatenate([2 * t(0) - t(1), f, 2 * t(-1) - t(-2)], axis=axis)
+    return (jax.lax.slice_in_dim(g, 2, n + 2, axis=axis) - jax.lax.slice_in_dim(g, 0, n, axis=axis)) / (2 * h)
+
+
+def central_difference_zero(f, axis: int, h: float):
+    r""":math:`(f_{j+1} - f_{j-1})/2h` along array ``axis`` on the nodes of ``f``, ``f`` zero beyond its ends (a free-space
+    field that vanishes outside its box: the conservative step's lattice differences)."""
+    n = f.shape[axis]
+    pad = [(0, 0)] * f.ndim
+    pad[axis] = (1, 1)
+    g = jnp.pad(f, pad)
     return (jax.lax.slice_in_dim(g, 2, n + 2, axis=axis) - jax.lax.slice_in_dim(g, 0, n, axis=axis)) / (2 * h)
 
 

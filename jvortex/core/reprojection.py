@@ -68,6 +68,7 @@ from jax.scipy.sparse.linalg import cg
 
 from jvortex.core.diagnostics import impulse
 from jvortex.core.grid import Grid
+from jvortex.core.operators import central_difference_zero
 
 __all__ = ["box_solenoidal", "box_divergence", "compact_solenoidal", "lattice_divergence"]
 
@@ -205,13 +206,7 @@ def box_solenoidal(grid: Grid, omega):
 # where the divergence of a box field can be non-zero.
 
 
-def _central(f, axis: int, h: float):
-    r""":math:`(f_{j+1} - f_{j-1})/2h` along array ``axis`` on the nodes of ``f``, zero beyond its ends."""
-    n = f.shape[axis]
-    pad = [(0, 0)] * f.ndim
-    pad[axis] = (1, 1)
-    g = jnp.pad(f, pad)
-    return (jax.lax.slice_in_dim(g, 2, n + 2, axis=axis) - jax.lax.slice_in_dim(g, 0, n, axis=axis)) / (2 * h)
+_central = central_difference_zero
 
 
 def lattice_divergence(grid: Grid, omega):

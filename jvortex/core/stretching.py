@@ -24,7 +24,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jvortex.core.operators import fold_ends
+from jvortex.core.operators import central_difference_zero, fold_ends
 
 HIGHEST = jax.lax.Precision.HIGHEST
 
@@ -61,19 +61,8 @@ def conservative_central(omega, u, spacing):
     :math:`\sum S = 0` and :math:`\tfrac12\sum x\times S = \tfrac12\sum u\times\omega` (by parts:
     :math:`\sum x_k D_j F_{ij} = -\delta_{jk}\sum F_{ij}`), the budget the conservative free-space step
     (``Config(conservative=True)``) rests on. ``spacing``: the grid's three spacings."""
-    flux = jnp.pad(conservative_flux(omega, u), ((0, 0), (0, 0)) + ((2, 2),) * 3)
-
-    def d(f, a):
-        n = f.shape[a] - 2
-        return (jax.lax.slice_in_dim(f, 2, n + 2, axis=a) - jax.lax.slice_in_dim(f, 0, n, axis=a)) / (2 * spacing[a])
-
-    def on_ext(f, a):  # f on the box + 2 layers; its difference along a, cropped to the box + 1 layer elsewhere
-        out = d(f, a)
-        idx = [slice(1, -1)] * 3
-        idx[a] = slice(None)
-        return out[tuple(idx)]
-
-    out = jnp.stack([sum(on_ext(flux[i, j], j) for j in range(3)) for i in range(3)])
+    flux = jnp.pad(conservative_flux(omega, u), ((0, 0), (0, 0)) + ((1, 1),) * 3)  # on the box + 1 layer
+    out = jnp.stack([sum(central_difference_zero(flux[i, j], j, spacing[j]) for j in range(3)) for i in range(3)])
     for a in range(3):
         out = fold_ends(out, 1, axis=a + 1)
     return out
